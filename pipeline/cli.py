@@ -1,0 +1,153 @@
+"""Command line: ``disk-assembly simulate | log | analyse | view | studies``.
+
+Thin on purpose: parse, call the package, report. Errors a user can cause arrive as
+InputError and leave as one line on stderr with exit status 2.
+"""
+
+from __future__ import annotations
+
+import functools
+import sys
+from collections.abc import Callable
+from pathlib import Path
+from typing import Annotated, Any, TypeVar
+
+import typer
+from rich.console import Console
+
+from pipeline.errors import InputError
+
+app = typer.Typer(
+    help="Reactive assembly of disk parts by a disk robot (Bozma & Koditschek 1995): "
+    "simulate studies, record them for the Rerun viewer, analyse them.",
+    no_args_is_help=True,
+    rich_markup_mode="rich",
+    pretty_exceptions_show_locals=False,
+    add_completion=False,
+)
+err = Console(stderr=True)
+out = Console(width=None if sys.stdout.isatty() else 120)  # logs and CI: no wrapped tables
+
+F = TypeVar("F", bound=Callable[..., Any])
+
+
+def user_errors(fn: F) -> F:
+    """Turn InputError into a one-line message and exit status 2 (never a traceback)."""
+
+    @functools.wraps(fn)
+    def wrapper(*args: Any, **kwargs: Any) -> Any:
+        try:
+            return fn(*args, **kwargs)
+        except InputError as exc:
+            err.print(f"[bold red]error:[/] {exc}", highlight=False, soft_wrap=True)
+            raise typer.Exit(2) from None
+
+    return wrapper  # type: ignore[return-value]
+
+
+def _overrides(sets: list[str] | None) -> dict[str, Any]:
+    from pipeline.model.params import parse_override
+
+    return dict(parse_override(s) for s in sets or [])
+
+
+@app.command()
+@user_errors
+def simulate(
+    study: Annotated[str, typer.Option("--study", "-s", help="Built-in study name (see `studies`) or a study file.")] = "paper",
+    problem: Annotated[Path | None, typer.Option("--problem", "-p", help="Run one problem file (YAML/JSON) instead of a study.")] = None,
+    sets: Annotated[list[str] | None, typer.Option("--set", help="Override a parameter, KEY=VALUE (repeatable), e.g. --set k3=32.")] = None,
+    out_dir: Annotated[Path | None, typer.Option("--out", "-o", help="Output directory [default: runs/<study>].")] = None,
+    jobs: Annotated[int | None, typer.Option("--jobs", "-j", min=1, help="Worker processes [default: all cores].")] = None,
+    goals: Annotated[list[str] | None, typer.Option("--goal", "-g", help="Only these goals (repeatable).")] = None,
+    run_ids: Annotated[list[str] | None, typer.Option("--run", help="Only these runs, e.g. --run a-07 (repeatable).")] = None,
+    starts: Annotated[int | None, typer.Option("--starts", min=1, help="Only the first N starting configurations.")] = None,
+    fresh: Annotated[bool, typer.Option("--fresh", help="Discard earlier results in the output directory.")] = False,
+    states: Annotated[bool, typer.Option("--states/--no-states", help="Write the per-step states tables.")] = True,
+    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar or summary.")] = False,
+) -> None:
+    """Simulate a study (default: the paper's) and write its tables under [bold]runs/<study>/[/bold].
+
+    Finished runs are kept: an interrupted study resumes where it stopped.
+    """
+    from pipeline.executors import InlineExecutor, LocalExecutor
+    from pipeline.model.study import load_study, problem_study
+    from pipeline.runner import Outputs, run_study, warm_up
+
+    overrides = _overrides(sets)
+    st = problem_study(problem, overrides) if problem else load_study(study, overrides)
+    st = st.select(run_ids=run_ids, goals=goals, max_starts=starts)
+    if not st.runs:
+        raise InputError("no runs selected")
+    target = out_dir or Path("runs") / st.name
+    outputs = Outputs(target, states=states)
+    n_jobs = jobs or None
+    executor = InlineExecutor() if len(st.runs) == 1 or n_jobs == 1 else LocalExecutor(n_jobs, warm_up)
+    if isinstance(executor, InlineExecutor):
+        warm_up()
+
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+
+    counts = {"not assembled": 0}
+    with Progress(
+        TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
+        TextColumn("{task.fields[status]}"), TimeElapsedColumn(), TextColumn("eta"), TimeRemainingColumn(),
+        console=err, transient=True, disable=quiet,
+    ) as progress:
+        task = progress.add_task(f"simulate {st.name}", total=len(st.runs), status="")
+
+        def on_progress(run_id: str, row: dict | None, reused: bool) -> None:
+            if row is None or not row["success"]:
+                counts["not assembled"] += 1
+            progress.update(task, advance=1, status=f"not assembled: {counts['not assembled']}")
+
+        try:
+            result = run_study(st, outputs, executor, fresh=fresh, on_progress=on_progress)
+        except KeyboardInterrupt:
+            progress.stop()
+            err.print(f"interrupted: finished runs are kept in {target}; run the same command again to resume")
+            raise typer.Exit(130) from None
+    for run_id, why in result.failed:
+        err.print(f"[red]run {run_id} failed:[/] {why}", highlight=False)
+    if not quiet:
+        _print_summary(result.runs, title=f"{st.name}: {len(result.runs)} runs "
+                       f"({result.computed} simulated, {result.reused} reused) -> {target}")
+    if result.failed:
+        raise typer.Exit(1)
+
+
+def _print_summary(runs: Any, title: str) -> None:
+    from rich.table import Table
+
+    from pipeline.analysis.summary import per_goal
+
+    table = Table(title=title, title_justify="left")
+    for col in ("goal", "log10 β", "assembled", "npl", "rpl", "switches", "pi", "pi@3/part"):
+        table.add_column(col, justify="right")
+    for _, r in per_goal(runs).iterrows():
+        def ms(m: str, fmt: str = ".3g") -> str:
+            return f"{r[m + '_mean']:{fmt}} ± {r[m + '_std']:.2g}"
+
+        table.add_row(str(r["goal"]), f"{r['log10_beta']:.2f}", f"{r['assembled']}/{r['runs']}",
+                      ms("npl"), ms("rpl"), ms("switches"), ms("pi", ".2g"), ms("pi_budget"))
+    out.print(table)
+    terms = runs["termination"].value_counts()
+    out.print("terminations: " + ", ".join(f"{k} {v}" for k, v in terms.items()), highlight=False)
+
+
+@app.command()
+def studies() -> None:
+    """List the built-in studies."""
+    from pipeline.model.study import builtin_studies, load_study
+
+    for name in builtin_studies():
+        st = load_study(name)
+        out.print(f"[bold]{name}[/]: {len(st.runs)} runs. {st.description}", highlight=False)
+
+
+def main() -> None:  # pragma: no cover - the console script
+    app()
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(app())

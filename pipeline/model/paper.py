@@ -1,0 +1,127 @@
+"""The paper's simulation study (section 3.1): six parts, six goals of graded difficulty.
+
+Difficulty is the destination beta (ordered pairs, as printed). One compact packing of the
+six parts is scaled about its centroid until each target log10 beta is hit, so the six
+goals differ only in how tightly they are packed: a clean difficulty axis. The initial
+configurations are shared by all goals (common random numbers), so the difficulty trend is
+not drowned in seed noise.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy.optimize import brentq
+
+from pipeline.errors import InputError
+from pipeline.model.problem import log10_beta
+
+# Fig. 4: beta = 1.3e57, 7.5e55, 3.0e54, 7.6e52, 9.3e50, 8.8e48
+PAPER_LOG10_BETA = {"a": 57.11, "b": 55.88, "c": 54.48, "d": 52.88, "e": 50.97, "f": 48.94}
+PAPER_RADII = (2.5, 3.0, 3.5, 4.0, 4.5, 5.0)
+
+
+def _touching(p1: np.ndarray, r1: float, p2: np.ndarray, r2: float, r: float, side: float) -> np.ndarray:
+    """Centre of a disk of radius r touching disks (p1, r1) and (p2, r2), on one side of p1->p2."""
+    a, b = r1 + r, r2 + r
+    d = float(np.linalg.norm(p2 - p1))
+    x = (a * a - b * b + d * d) / (2 * d)
+    y = math.sqrt(max(a * a - x * x, 0.0))
+    e = (p2 - p1) / d
+    n = np.array([-e[1], e[0]])
+    return p1 + x * e + side * y * n
+
+
+def base_packing(radii: np.ndarray, layout: str = "rows") -> np.ndarray:
+    """A touching packing of the parts, centred on the origin.
+
+    ``rows``: two rows of three, largest first, every part on the outside of the cluster
+    (reachable by the robot from some side). ``ring``: the largest part in the middle with
+    the others around it, the middle part enclosed once the ring is in place.
+    """
+    order = np.argsort(radii)[::-1]
+    rr = radii[order]
+    pos = np.zeros((len(radii), 2))
+    if layout == "ring":
+        c = rr[0]
+        widths = [2 * math.asin(rr[k] / (c + rr[k])) for k in range(1, len(rr))]
+        spare = (2 * math.pi - sum(widths)) / len(widths)
+        if spare < 0:
+            raise InputError("ring packing: the parts do not fit around the largest one")
+        ang = 0.0
+        for k in range(1, len(rr)):
+            a0 = ang + widths[k - 1] / 2
+            pos[k] = (c + rr[k]) * np.array([math.cos(a0), math.sin(a0)])
+            ang += widths[k - 1] + spare
+    elif layout == "rows":
+        # first row left to right, touching; then each disk of the second row nestles
+        # below two neighbours of the first row (or below the last placed disk)
+        n = len(rr)
+        top = (n + 1) // 2
+        for k in range(1, top):
+            pos[k] = pos[k - 1] + np.array([rr[k - 1] + rr[k], 0.0])
+        for j, k in enumerate(range(top, n)):
+            if j + 1 < top:
+                pos[k] = _touching(pos[j], rr[j], pos[j + 1], rr[j + 1], rr[k], side=-1.0)
+            else:
+                pos[k] = _touching(pos[k - 1], rr[k - 1], pos[j], rr[j], rr[k], side=-1.0)
+        # the nestled disks may overlap their row neighbours; push them apart along the row
+        for k in range(top + 1, n):
+            prev = pos[k - 1]
+            need = rr[k - 1] + rr[k]
+            if np.linalg.norm(pos[k] - prev) < need:
+                pos[k, 0] = prev[0] + math.sqrt(max(need**2 - (pos[k, 1] - prev[1]) ** 2, 0.0))
+    else:
+        raise InputError(f"layout: unknown packing {layout!r} (rows, ring)")
+    out = np.empty_like(pos)
+    out[order] = pos
+    return out - out.mean(axis=0)
+
+
+def scaled_goal(base: np.ndarray, radii: np.ndarray, target: float, centre: np.ndarray) -> np.ndarray:
+    """Scale ``base`` about its centroid until log10 beta equals ``target``."""
+    def f(s: float) -> float:
+        return log10_beta(s * base, radii) - target
+
+    lo = 1.0 + 1e-12  # the base packing touches: log10 beta = -inf at s = 1
+    while not math.isfinite(log10_beta(lo * base, radii)):
+        lo = 1.0 + (lo - 1.0) * 10
+    hi = 2.0
+    while f(hi) < 0:
+        hi *= 2
+        if hi > 1e6:
+            raise InputError(f"log10 beta {target} is out of reach of this packing")
+    s = brentq(f, lo, hi, xtol=1e-14, rtol=1e-14, maxiter=200)
+    return centre + s * base
+
+
+def random_configuration(
+    rng: np.random.Generator,
+    radii: np.ndarray,
+    box: np.ndarray,
+    robot_start: np.ndarray,
+    robot_radius: float,
+    margin: float = 1.0,
+    max_tries: int = 100_000,
+) -> np.ndarray:
+    """Uniform random non-overlapping placement of the parts (rejection sampling).
+
+    Every gap (part-part, part-robot, part-wall) is at least ``margin``, so no run starts at
+    contact.
+    """
+    n = len(radii)
+    pos = np.zeros((n, 2))
+    for i in range(n):
+        for _ in range(max_tries):
+            lo = box[[0, 2]] + radii[i] + margin
+            hi = box[[1, 3]] - radii[i] - margin
+            p = rng.uniform(lo, hi)
+            if np.linalg.norm(p - robot_start) < robot_radius + radii[i] + margin:
+                continue
+            if all(np.linalg.norm(p - pos[j]) >= radii[i] + radii[j] + margin for j in range(i)):
+                pos[i] = p
+                break
+        else:
+            raise InputError("cannot place the parts without overlap: the workspace is too full")
+    return pos

@@ -1,0 +1,133 @@
+"""Controller and integrator parameters.
+
+One frozen dataclass so that a run is fully described by (problem, params, seed), and so
+that every parameter lands as a column in ``runs.parquet``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, fields
+from typing import Any
+
+from pipeline.errors import InputError
+
+VARIANTS = ("corrected", "printed")
+
+
+@dataclass(frozen=True)
+class Params:
+    """Parameters of the reactive scheme.
+
+    Attributes:
+        k1: exponent of gamma in the selection function phi (next-part).
+        k2: exponent of gamma_m in the mate-part function phi_m.
+        k3: exponent of gamma in the move-part function psi_m.
+        goal_tol: a part is assembled within this distance of its goal.
+        mate_tol: mating succeeds when the robot-part gap falls below this.
+        progress_min: a move "achieved something" if the part moved more than
+            min(progress_min, |b_m - d_m| / 2).
+        h_init: first step of each continuous segment.
+        h_min: a step below this means the flow is blocked at a critical point.
+        h_max: the largest step.
+        atol: local error tolerance of the Euler/Heun pair.
+        dtol: largest turn of the descent direction over one step (radians).
+        stall_window: steps over which net displacement is measured.
+        stall_dist: net displacement below which a segment counts as stalled.
+        switch_budget: the run ends after this many next-part selections.
+        max_steps: the run ends after this many integration steps.
+        max_segment_steps: a segment ends after this many steps.
+        variant: ``corrected`` (default) or ``printed`` (beta_m exactly as in the paper).
+        log_arc: a state row is logged at least every ``log_arc`` of path.
+        log_rel: a state row is logged before the chord loses this fraction of the arc.
+        log_all: log every integration step (for tests of the safety property).
+        pi_budget_switches_per_part: pi_budget is measured after this many switches per part.
+    """
+
+    k1: float = 32.0
+    k2: float = 4.0
+    k3: float = 24.0
+    goal_tol: float = 0.05
+    mate_tol: float = 0.02
+    progress_min: float = 0.25
+    h_init: float = 0.1
+    h_min: float = 1e-3
+    h_max: float = 1.0
+    atol: float = 1e-3
+    dtol: float = 1.0
+    stall_window: int = 50
+    stall_dist: float = 1e-3
+    switch_budget: int = 150
+    max_steps: int = 2_000_000
+    max_segment_steps: int = 200_000
+    variant: str = "corrected"
+    log_arc: float = 2.0
+    log_rel: float = 0.01
+    log_all: bool = False
+    pi_budget_switches_per_part: int = 3
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if f.type == "float":
+                if isinstance(v, bool) or not isinstance(v, (int, float)):
+                    raise InputError(f"params.{f.name}: expected a number, got {v!r}")
+                if not math.isfinite(v) or v <= 0:
+                    raise InputError(f"params.{f.name}: must be a positive finite number, got {v!r}")
+                object.__setattr__(self, f.name, float(v))
+            elif f.type == "int":
+                if isinstance(v, bool) or not isinstance(v, int) and not (
+                    isinstance(v, float) and v.is_integer()
+                ):
+                    raise InputError(f"params.{f.name}: expected an integer, got {v!r}")
+                if v < (0 if f.name == "pi_budget_switches_per_part" else 1):
+                    raise InputError(f"params.{f.name}: must be at least 1, got {v!r}")
+                object.__setattr__(self, f.name, int(v))
+            elif f.type == "bool":
+                if not isinstance(v, bool):
+                    raise InputError(f"params.{f.name}: expected true or false, got {v!r}")
+        if self.variant not in VARIANTS:
+            raise InputError(f"params.variant: must be one of {', '.join(VARIANTS)}, got {self.variant!r}")
+        if self.h_min >= self.h_max:
+            raise InputError("params.h_min: must be smaller than params.h_max")
+
+    @classmethod
+    def from_mapping(cls, data: dict[str, Any], where: str = "params") -> Params:
+        """Build from a user mapping, naming unknown keys (typos) in the error."""
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(data) - known)
+        if unknown:
+            raise InputError(
+                f"{where}.{unknown[0]}: unknown parameter (known: {', '.join(sorted(known))})"
+            )
+        return cls(**data)
+
+    def replace(self, **changes: Any) -> Params:
+        return Params.from_mapping({**self.as_dict(), **changes})
+
+    def as_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+
+def parse_override(text: str) -> tuple[str, Any]:
+    """Parse ``KEY=VALUE`` from the command line into a typed parameter change."""
+    if "=" not in text:
+        raise InputError(f"--set {text!r}: expected KEY=VALUE, e.g. k3=32")
+    key, raw = (s.strip() for s in text.split("=", 1))
+    types = {f.name: f.type for f in fields(Params)}
+    if key not in types:
+        raise InputError(f"--set {key}: unknown parameter (known: {', '.join(sorted(types))})")
+    kind = types[key]
+    try:
+        if kind == "float":
+            return key, float(raw)
+        if kind == "int":
+            return key, int(raw)
+        if kind == "bool":
+            if raw.lower() not in ("true", "false", "1", "0", "yes", "no"):
+                raise ValueError(raw)
+            return key, raw.lower() in ("true", "1", "yes")
+        return key, raw
+    except ValueError:
+        raise InputError(f"--set {key}: expected a {kind}, got {raw!r}") from None

@@ -1,0 +1,176 @@
+"""Studies: named sets of runs (problem x parameters x seed), each run with a stable id.
+
+A study is either a *generated* study file (built-in ones live in ``pipeline/studies``; the
+format is that of ``paper.yaml``: goals from a packing scaled to target log10 beta, starts
+drawn at random) or a single problem file. Every run is reproducible from its row in
+``runs.parquet``: the study, the goal label and the seed of its starting configuration.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from pipeline.errors import InputError
+from pipeline.model import paper
+from pipeline.model.params import Params
+from pipeline.model.problem import (
+    Problem,
+    _mapping,
+    _number,
+    _point,
+    problem_from_mapping,
+    problem_to_mapping,
+    read_structured,
+)
+
+_STUDY_KEYS = {"name", "description", "workspace", "robot", "radii", "goals", "starts", "params"}
+
+
+@dataclass(frozen=True, eq=False)
+class RunSpec:
+    """Everything one run needs; picklable, so it can go to a worker process."""
+
+    run_id: str
+    study: str
+    goal: str
+    config: int
+    seed: int
+    problem: Problem
+    params: Params
+
+    @property
+    def log10_beta(self) -> float:
+        return self.problem.log10_beta()
+
+
+@dataclass(frozen=True, eq=False)
+class Study:
+    name: str
+    description: str
+    params: Params
+    runs: tuple[RunSpec, ...]
+    spec: dict[str, Any]
+
+    def fingerprint(self) -> str:
+        """Hash of everything that determines the results: used to refuse mixing outputs."""
+        blob = json.dumps(self.resolved(), sort_keys=True).encode()
+        return hashlib.sha256(blob).hexdigest()[:16]
+
+    def resolved(self) -> dict[str, Any]:
+        """The study as data: its source spec, the parameters and every run's problem."""
+        return {
+            "name": self.name,
+            "spec": self.spec,
+            "params": self.params.as_dict(),
+            "runs": [
+                {"run_id": r.run_id, "goal": r.goal, "config": r.config, "seed": r.seed,
+                 "problem": problem_to_mapping(r.problem)}
+                for r in self.runs
+            ],
+        }
+
+    def select(self, run_ids: list[str] | None = None, goals: list[str] | None = None,
+               max_starts: int | None = None) -> Study:
+        """A sub-study (same ids and seeds), e.g. to replay one run."""
+        runs = list(self.runs)
+        if goals:
+            known = sorted({r.goal for r in runs})
+            bad = [g for g in goals if g not in known]
+            if bad:
+                raise InputError(f"--goal {bad[0]}: not a goal of study {self.name} ({', '.join(known)})")
+            runs = [r for r in runs if r.goal in goals]
+        if max_starts is not None:
+            runs = [r for r in runs if r.config < max_starts]
+        if run_ids:
+            ids = {r.run_id for r in runs}
+            bad = [i for i in run_ids if i not in ids]
+            if bad:
+                raise InputError(f"--run {bad[0]}: no such run in study {self.name}")
+            runs = [r for r in runs if r.run_id in run_ids]
+        return Study(self.name, self.description, self.params, tuple(runs), self.spec)
+
+
+def builtin_studies() -> list[str]:
+    return sorted(p.name[:-5] for p in resources.files("pipeline.studies").iterdir()
+                  if p.name.endswith(".yaml"))
+
+
+def load_study(name_or_path: str, overrides: dict[str, Any] | None = None) -> Study:
+    """A built-in study by name (``paper``) or a study/problem file by path."""
+    path = Path(name_or_path)
+    if name_or_path in builtin_studies():
+        data = read_structured(Path(str(resources.files("pipeline.studies") / f"{name_or_path}.yaml")))
+    elif path.suffix.lower() in (".yaml", ".yml", ".json"):
+        data = read_structured(path)
+    else:
+        raise InputError(f"--study {name_or_path}: not a built-in study ({', '.join(builtin_studies())}) "
+                         "nor a .yaml/.json file")
+    if isinstance(data, dict) and "parts" in data:
+        return problem_study(path, overrides)
+    return study_from_mapping(data, overrides)
+
+
+def problem_study(path: Path, overrides: dict[str, Any] | None = None) -> Study:
+    """A study of one run: a problem file as it stands."""
+    data = read_structured(path)
+    problem, file_params = problem_from_mapping(data, default_name=path.stem)
+    params = Params.from_mapping({**file_params, **(overrides or {})})
+    run = RunSpec(problem.name, problem.name, "goal", 0, 0, problem, params)
+    return Study(problem.name, f"problem file {path.name}", params, (run,),
+                 {"problem": problem_to_mapping(problem, file_params)})
+
+
+def study_from_mapping(data: Any, overrides: dict[str, Any] | None = None) -> Study:
+    data = _mapping(data, "study", _STUDY_KEYS, {"name", "workspace", "robot", "radii", "goals", "starts"})
+    name = data["name"]
+    if not isinstance(name, str) or not name or "/" in name:
+        raise InputError("name: expected a non-empty string without '/'")
+    ws = _mapping(data["workspace"], "workspace", {"xmin", "xmax", "ymin", "ymax"},
+                  {"xmin", "xmax", "ymin", "ymax"})
+    box = np.array([_number(ws[k], f"workspace.{k}") for k in ("xmin", "xmax", "ymin", "ymax")])
+    robot = _mapping(data["robot"], "robot", {"radius", "start"}, {"radius", "start"})
+    rho_r = _number(robot["radius"], "robot.radius")
+    r0 = np.array(_point(robot["start"], "robot.start"))
+    if not isinstance(data["radii"], list) or not data["radii"]:
+        raise InputError("radii: expected a non-empty list of numbers")
+    radii = np.array([_number(v, f"radii[{i}]") for i, v in enumerate(data["radii"])])
+    if np.any(radii <= 0):
+        raise InputError("radii: every radius must be positive")
+    goals = _mapping(data["goals"], "goals", {"packing", "centre", "log10_beta"}, {"log10_beta"})
+    targets = goals["log10_beta"]
+    if not isinstance(targets, dict) or not targets:
+        raise InputError("goals.log10_beta: expected a mapping label -> log10 beta")
+    centre = np.array(_point(goals.get("centre", [(box[0] + box[1]) / 2, (box[2] + box[3]) / 2]),
+                             "goals.centre"))
+    base = paper.base_packing(radii, str(goals.get("packing", "rows")))
+    starts = _mapping(data["starts"], "starts", {"count", "seed", "margin"}, {"count", "seed"})
+    count, seed = starts["count"], starts["seed"]
+    if isinstance(count, bool) or not isinstance(count, int) or count < 1:
+        raise InputError(f"starts.count: expected a positive integer, got {count!r}")
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise InputError(f"starts.seed: expected a non-negative integer, got {seed!r}")
+    margin = _number(starts.get("margin", 1.0), "starts.margin")
+    file_params = data.get("params", {}) or {}
+    if not isinstance(file_params, dict):
+        raise InputError("params: expected a mapping")
+    params = Params.from_mapping({**file_params, **(overrides or {})})
+
+    configs = [
+        paper.random_configuration(np.random.default_rng(seed + i), radii, box, r0, rho_r, margin)
+        for i in range(count)
+    ]
+    runs = []
+    for label, target in targets.items():
+        target = _number(target, f"goals.log10_beta.{label}")
+        goal = paper.scaled_goal(base, radii, target, centre)
+        for i, cfg in enumerate(configs):
+            prob = Problem(box, rho_r, r0, radii, cfg, goal, name=f"{name}-{label}")
+            runs.append(RunSpec(f"{label}-{i:02d}", name, str(label), i, seed + i, prob, params))
+    return Study(name, str(data.get("description", "")), params, tuple(runs), data)

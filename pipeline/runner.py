@@ -1,0 +1,225 @@
+"""Run a study into its directory, resumably.
+
+Layout of ``runs/<study>/``::
+
+    study.json              the resolved study (every run's problem and parameters) + fingerprint
+    runs.parquet            one row per run            } built from the checkpoints, in study
+    bodies.parquet          one row per run and body   } order, once every run is finished
+    events.parquet          every switch event         }
+    timings.parquet         compute time per run (wall clock: not part of the determinism)
+    states/<run_id>.parquet the logged states of each run
+    recordings/<run_id>.rrd the Rerun recording of each run (if recorded)
+    .checkpoints/<run_id>.json   a run's rows, written last: the run is finished iff it exists
+
+Every file is written under a temporary name and renamed, so an interrupted study (Ctrl-C or
+killed) leaves only whole files; running it again keeps the finished runs and redoes the rest.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import shutil
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+
+from pipeline.engine.simulate import simulate
+from pipeline.errors import InputError
+from pipeline.executors import Executor, InlineExecutor
+from pipeline.model.study import RunSpec, Study
+from pipeline.sinks import tables
+
+FORMAT_VERSION = 1
+
+
+@dataclass(frozen=True)
+class Outputs:
+    """What a run writes besides its rows (the states table, the recording)."""
+
+    directory: Path
+    states: bool = True
+    record: bool = False
+
+    @property
+    def states_dir(self) -> Path:
+        return self.directory / "states"
+
+    @property
+    def recordings_dir(self) -> Path:
+        return self.directory / "recordings"
+
+    @property
+    def checkpoints_dir(self) -> Path:
+        return self.directory / ".checkpoints"
+
+
+@dataclass
+class StudyOutcome:
+    study: Study
+    directory: Path
+    runs: pd.DataFrame
+    reused: int
+    computed: int
+    failed: list[tuple[str, str]] = field(default_factory=list)
+
+
+def warm_up() -> None:
+    """Compile (or load from numba's cache) the kernels with a one-part problem."""
+    import numpy as np
+
+    from pipeline.model.params import Params
+    from pipeline.model.problem import Problem
+
+    prob = Problem(np.array([0, 20, 0, 20.0]), 1.0, np.array([3.0, 17.0]), np.array([1.0]),
+                   np.array([[10.0, 10.0]]), np.array([[12.0, 10.0]]))
+    simulate(prob, Params(switch_budget=2))
+    simulate(prob, Params(switch_budget=2, variant="printed"))
+
+
+def execute_run(task: tuple[RunSpec, Outputs]) -> dict[str, Any]:
+    """Simulate one run and write its per-run files; return its rows (small, picklable)."""
+    spec, out = task
+    t0 = time.perf_counter()
+    res = simulate(spec.problem, spec.params)
+    compute_s = time.perf_counter() - t0
+    if out.states:
+        tables.write_parquet(tables.states_frame(spec, res), out.states_dir / f"{spec.run_id}.parquet")
+    if out.record:
+        from pipeline.sinks.recording import write_run_recording
+
+        write_run_recording(spec, res, out.recordings_dir / f"{spec.run_id}.rrd")
+    return {
+        "run": tables.run_row(spec, res),
+        "bodies": tables.bodies_frame(spec).to_dict("list"),
+        "events": tables.events_frame(spec, res).astype({c: str for c in ("from_mode", "to_mode", "reason", "cause")}).to_dict("list"),
+        "compute_s": compute_s,
+    }
+
+
+def _checkpoint_path(out: Outputs, run_id: str) -> Path:
+    return out.checkpoints_dir / f"{run_id}.json"
+
+
+def _write_checkpoint(out: Outputs, fingerprint: str, record: dict[str, Any]) -> None:
+    blob = {"fingerprint": fingerprint, **record}
+    tables.write_text(json.dumps(blob, allow_nan=True), _checkpoint_path(out, record["run"]["run_id"]))
+
+
+def _read_checkpoint(path: Path, fingerprint: str) -> dict[str, Any] | None:
+    try:
+        blob = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None  # unreadable: redo the run
+    return blob if blob.get("fingerprint") == fingerprint else None
+
+
+def _clean_partial_files(directory: Path) -> None:
+    """Remove the temporary files of writes that were cut off."""
+    for tmp in directory.rglob(".*.tmp"):
+        tmp.unlink(missing_ok=True)
+
+
+def prepare_directory(study: Study, out: Outputs, fresh: bool) -> None:
+    """Create or check the study directory; refuse to mix results of different studies."""
+    d = out.directory
+    meta = d / "study.json"
+    fp = study.fingerprint()
+    if fresh and d.exists():
+        for name in ("states", "recordings", ".checkpoints"):
+            shutil.rmtree(d / name, ignore_errors=True)
+        for f in ("runs.parquet", "bodies.parquet", "events.parquet", "timings.parquet", "study.json"):
+            (d / f).unlink(missing_ok=True)
+    if meta.exists():
+        try:
+            old = json.loads(meta.read_text(encoding="utf-8"))
+        except ValueError:
+            raise InputError(f"{meta}: corrupt; use --fresh to start this study directory anew") from None
+        if old.get("fingerprint") != fp:
+            raise InputError(
+                f"{d}: holds results of a different study or parameters "
+                f"(fingerprint {old.get('fingerprint')} != {fp}); use --out DIR for a new "
+                "directory, or --fresh to replace them"
+            )
+    d.mkdir(parents=True, exist_ok=True)
+    _clean_partial_files(d)
+    if not meta.exists():
+        tables.write_text(json.dumps({"format": FORMAT_VERSION, "fingerprint": fp, **study.resolved()},
+                                     indent=1), meta)
+
+
+def run_study(
+    study: Study,
+    out: Outputs,
+    executor: Executor | None = None,
+    *,
+    fresh: bool = False,
+    on_progress: Callable[[str, dict[str, Any] | None, bool], None] | None = None,
+) -> StudyOutcome:
+    """Run every unfinished run of ``study`` and (re)build the study's tables.
+
+    ``on_progress(run_id, run_row, reused)`` is called once per run as it finishes.
+    """
+    executor = executor or InlineExecutor()
+    prepare_directory(study, out, fresh)
+    fp = study.fingerprint()
+    records: dict[str, dict[str, Any]] = {}
+    todo: list[RunSpec] = []
+    for spec in study.runs:
+        rec = _read_checkpoint(_checkpoint_path(out, spec.run_id), fp)
+        have_states = not out.states or (out.states_dir / f"{spec.run_id}.parquet").exists()
+        have_rec = not out.record or (out.recordings_dir / f"{spec.run_id}.rrd").exists()
+        if rec is not None and have_states and have_rec:
+            records[spec.run_id] = rec
+            if on_progress:
+                on_progress(spec.run_id, rec["run"], True)
+        else:
+            todo.append(spec)
+    reused = len(records)
+    failed: list[tuple[str, str]] = []
+    for (spec, _), rec, exc in executor.run(execute_run, [(s, out) for s in todo]):
+        if exc is not None:
+            failed.append((spec.run_id, f"{type(exc).__name__}: {exc}"))
+            if on_progress:
+                on_progress(spec.run_id, None, False)
+            continue
+        _write_checkpoint(out, fp, rec)
+        # through JSON as a resumed run would be: the same types either way, so resumed
+        # and uninterrupted studies give the same tables
+        records[spec.run_id] = json.loads(json.dumps(rec, allow_nan=True))
+        if on_progress:
+            on_progress(spec.run_id, rec["run"], False)
+    runs = build_tables(study, out, records)
+    return StudyOutcome(study, out.directory, runs, reused, len(todo) - len(failed), failed)
+
+
+def build_tables(study: Study, out: Outputs, records: dict[str, dict[str, Any]]) -> pd.DataFrame:
+    """Combine the per-run records in study order into the study's tables."""
+    order = [s.run_id for s in study.runs if s.run_id in records]
+    runs = pd.DataFrame([records[i]["run"] for i in order])
+    bodies = pd.concat([pd.DataFrame(records[i]["bodies"]) for i in order], ignore_index=True) \
+        if order else pd.DataFrame()
+    events = pd.concat([pd.DataFrame(records[i]["events"]) for i in order], ignore_index=True) \
+        if order else pd.DataFrame()
+    if len(events):
+        for c, dtype in (("from_mode", tables.MODE_TYPE), ("to_mode", tables.MODE_TYPE),
+                         ("reason", tables.REASON_TYPE), ("cause", tables.CAUSE_TYPE)):
+            events[c] = events[c].astype(dtype)
+    timings = pd.DataFrame({"run_id": order, "compute_s": [records[i]["compute_s"] for i in order]})
+    tables.write_parquet(runs, out.directory / "runs.parquet")
+    tables.write_parquet(bodies, out.directory / "bodies.parquet")
+    tables.write_parquet(events, out.directory / "events.parquet")
+    tables.write_parquet(timings, out.directory / "timings.parquet")
+    return runs
+
+
+def fmt_mean_std(values: pd.Series) -> str:
+    v = values.dropna()
+    if v.empty:
+        return "-"
+    sd = v.std(ddof=1) if len(v) > 1 else math.nan
+    return f"{v.mean():.3g} ± {sd:.2g}" if math.isfinite(sd) else f"{v.mean():.3g}"
