@@ -14,6 +14,7 @@ from typing import Annotated, Any, TypeVar
 
 import typer
 from rich.console import Console
+from rich.markup import escape
 
 from pipeline.errors import InputError
 
@@ -39,7 +40,7 @@ def user_errors(fn: F) -> F:
         try:
             return fn(*args, **kwargs)
         except InputError as exc:
-            err.print(f"[bold red]error:[/] {exc}", highlight=False, soft_wrap=True)
+            err.print(f"[bold red]error:[/] {escape(str(exc))}", highlight=False, soft_wrap=True)
             raise typer.Exit(2) from None
 
     return wrapper  # type: ignore[return-value]
@@ -64,11 +65,38 @@ def simulate(
     starts: Annotated[int | None, typer.Option("--starts", min=1, help="Only the first N starting configurations.")] = None,
     fresh: Annotated[bool, typer.Option("--fresh", help="Discard earlier results in the output directory.")] = False,
     states: Annotated[bool, typer.Option("--states/--no-states", help="Write the per-step states tables.")] = True,
+    record: Annotated[bool, typer.Option(
+        "--record/--no-record", help="Write a Rerun recording per run (recordings/<run_id>.rrd); "
+        "`disk-assembly log` can make them later from the tables.")] = True,
+    spawn: Annotated[bool, typer.Option(
+        "--spawn", help="Start a Rerun viewer (needs a display) and stream every simulated run to it.",
+        rich_help_panel="Live viewer")] = False,
+    connect: Annotated[str | None, typer.Option(
+        "--connect", metavar="ADDR", help="Stream every simulated run to a running Rerun viewer or server: "
+        "PORT, HOST:PORT or rerun+http://HOST:PORT/proxy.", rich_help_panel="Live viewer")] = None,
+    serve_web: Annotated[bool, typer.Option(
+        "--serve-web", help="Host a web viewer and stream every simulated run to it; keeps serving after the "
+        "study until Ctrl-C.", rich_help_panel="Live viewer")] = False,
+    bind: Annotated[str, typer.Option(
+        "--bind", help="Address the --spawn/--serve-web server listens on (0.0.0.0: every interface).",
+        rich_help_panel="Live viewer")] = "127.0.0.1",
+    port: Annotated[int, typer.Option(
+        "--port", min=1, max=65535, help="gRPC port of the --spawn/--serve-web server.",
+        rich_help_panel="Live viewer")] = 9876,
+    web_port: Annotated[int, typer.Option(
+        "--web-port", min=1, max=65535, help="HTTP port of the --serve-web viewer.",
+        rich_help_panel="Live viewer")] = 9090,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar or summary.")] = False,
 ) -> None:
     """Simulate a study (default: the paper's) and write its tables under [bold]runs/<study>/[/bold].
 
     Finished runs are kept: an interrupted study resumes where it stopped.
+
+    [bold]Live viewing[/bold] (--spawn, --connect, --serve-web): every run this command simulates is sent,
+    as soon as it is finished, to the viewer as a recording of its own (named <study>/<run_id>),
+    besides the .rrd file (or instead of it, with --no-record). Pick the runs with --run/--goal/--starts;
+    runs reused from an earlier call are not simulated again, so they are not sent (use --fresh,
+    or `disk-assembly view`). Servers listen on 127.0.0.1 unless --bind says otherwise.
     """
     from pipeline.executors import InlineExecutor, LocalExecutor
     from pipeline.model.study import load_study, problem_study
@@ -80,13 +108,33 @@ def simulate(
     if not st.runs:
         raise InputError("no runs selected")
     target = out_dir or Path("runs") / st.name
-    outputs = Outputs(target, states=states)
+    if spawn + serve_web + (connect is not None) > 1:
+        raise InputError("--spawn, --connect and --serve-web: choose one")
+    server = live = None
+    if record or spawn or serve_web or connect is not None:
+        # imported before the workers fork, so they do not each import rerun
+        from pipeline.sinks import recording as recording_sink
+
+        if connect is not None:
+            live = recording_sink.check_viewer(connect)
+        elif spawn or serve_web:
+            server, live = recording_sink.start_viewer(web=serve_web, bind=bind, port=port, web_port=web_port)
+            if serve_web:
+                err.print(f"web viewer: {recording_sink.web_viewer_url(live, web_port)}", highlight=False)
+    outputs = Outputs(target, states=states, record=record, live=live)
     n_jobs = jobs or None
     executor = InlineExecutor() if len(st.runs) == 1 or n_jobs == 1 else LocalExecutor(n_jobs, warm_up)
     if isinstance(executor, InlineExecutor):
         warm_up()
 
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TextColumn,
+        TimeElapsedColumn,
+        TimeRemainingColumn,
+    )
 
     counts = {"not assembled": 0}
     with Progress(
@@ -108,10 +156,15 @@ def simulate(
             err.print(f"interrupted: finished runs are kept in {target}; run the same command again to resume")
             raise typer.Exit(130) from None
     for run_id, why in result.failed:
-        err.print(f"[red]run {run_id} failed:[/] {why}", highlight=False)
+        err.print(f"[red]run {run_id} failed:[/] {escape(why)}", highlight=False)
     if not quiet:
         _print_summary(result.runs, title=f"{st.name}: {len(result.runs)} runs "
                        f"({result.computed} simulated, {result.reused} reused) -> {target}")
+    if live and result.reused:
+        err.print(f"{result.reused} finished runs were reused and not streamed: add --fresh to simulate them "
+                  "again, or open them with `disk-assembly view`", highlight=False)
+    if server is not None and serve_web:
+        recording_sink.serve_until_interrupted(server, live, lambda m: err.print(m, highlight=False), web_port)
     if result.failed:
         raise typer.Exit(1)
 
@@ -125,7 +178,7 @@ def _print_summary(runs: Any, title: str) -> None:
     for col in ("goal", "log10 β", "assembled", "npl", "rpl", "switches", "pi", "pi@3/part"):
         table.add_column(col, justify="right")
     for _, r in per_goal(runs).iterrows():
-        def ms(m: str, fmt: str = ".3g") -> str:
+        def ms(m: str, fmt: str = ".3g", r: Any = r) -> str:
             return f"{r[m + '_mean']:{fmt}} ± {r[m + '_std']:.2g}"
 
         table.add_row(str(r["goal"]), f"{r['log10_beta']:.2f}", f"{r['assembled']}/{r['runs']}",
@@ -143,6 +196,10 @@ def studies() -> None:
     for name in builtin_studies():
         st = load_study(name)
         out.print(f"[bold]{name}[/]: {len(st.runs)} runs. {st.description}", highlight=False)
+
+
+# Stages with their own modules register their commands on `app` when imported.
+from pipeline import cli_analyse, cli_log  # noqa: E402,F401
 
 
 def main() -> None:  # pragma: no cover - the console script

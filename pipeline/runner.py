@@ -44,6 +44,7 @@ class Outputs:
     directory: Path
     states: bool = True
     record: bool = False
+    live: str | None = None  # gRPC URL of a viewer that every simulated run is also streamed to
 
     @property
     def states_dir(self) -> Path:
@@ -89,14 +90,17 @@ def execute_run(task: tuple[RunSpec, Outputs]) -> dict[str, Any]:
     compute_s = time.perf_counter() - t0
     if out.states:
         tables.write_parquet(tables.states_frame(spec, res), out.states_dir / f"{spec.run_id}.parquet")
-    if out.record:
+    if out.record or out.live:
         from pipeline.sinks.recording import write_run_recording
 
-        write_run_recording(spec, res, out.recordings_dir / f"{spec.run_id}.rrd")
+        path = out.recordings_dir / f"{spec.run_id}.rrd" if out.record else None
+        write_run_recording(spec, res, path, connect=out.live)
     return {
         "run": tables.run_row(spec, res),
         "bodies": tables.bodies_frame(spec).to_dict("list"),
-        "events": tables.events_frame(spec, res).astype({c: str for c in ("from_mode", "to_mode", "reason", "cause")}).to_dict("list"),
+        "events": tables.events_frame(spec, res)
+        .astype({c: str for c in ("from_mode", "to_mode", "reason", "cause")})
+        .to_dict("list"),
         "compute_s": compute_s,
     }
 

@@ -23,7 +23,8 @@ def wilson_interval(successes: int, n: int, confidence: float = 0.95) -> tuple[f
 
 def per_goal(runs: pd.DataFrame, by: str = "goal") -> pd.DataFrame:
     """One row per goal (difficulty): success rate with its 95 % Wilson interval, and the
-    mean and sample standard deviation of each metric over all runs of that goal."""
+    mean and sample standard deviation of each metric over all runs of that goal.
+    """
     rows = []
     for key, g in runs.groupby(by, sort=False, observed=True):
         n = len(g)

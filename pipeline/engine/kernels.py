@@ -275,7 +275,8 @@ def disk_clearance(
 def min_clearance(rx: float, ry: float, rho_r: float, P: np.ndarray, R: np.ndarray,
                   mated: int, box: np.ndarray) -> float:
     """The safety margin of a state: min gap over part pairs, robot-part pairs (except the
-    mated part) and body-wall pairs. Negative means the safety property is violated."""
+    mated part) and body-wall pairs. Negative means the safety property is violated.
+    """
     c = disk_clearance(rx, ry, rho_r, P, R, mated, -1, box)
     n = P.shape[0]
     for i in range(n):
@@ -370,7 +371,8 @@ def _potential(mode, x, cg, m, P, G, R, rho_r, k2, k3, box, printed, grad, value
 @njit(cache=True, inline="always")
 def _direction(mode, x, cg, m, P, G, R, rho_r, k2, k3, box, printed, grad, d):
     """Unit descent direction of the active potential; returns (F, ok), F = 0 where feasible
-    (the value itself is computed only for logged rows)."""
+    (the value itself is computed only for logged rows).
+    """
     F = _potential(mode, x, cg, m, P, G, R, rho_r, k2, k3, box, printed, grad, False)
     nd = 2 if mode == MODE_MATE else 3
     nrm = 0.0

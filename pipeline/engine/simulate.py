@@ -48,6 +48,7 @@ class RunResult:
         evaluations: potential-gradient evaluations (the integrator's cost).
         trace: logged states, shape (rows, 8 + 2N), columns as in ``trace_columns``.
         events: switch events, shape (rows, 7): step, t, from, to, part, reason, cause.
+
     """
 
     termination: str

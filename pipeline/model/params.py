@@ -43,6 +43,7 @@ class Params:
         log_rel: a state row is logged before the chord loses this fraction of the arc.
         log_all: log every integration step (for tests of the safety property).
         pi_budget_switches_per_part: pi_budget is measured after this many switches per part.
+
     """
 
     k1: float = 32.0

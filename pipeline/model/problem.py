@@ -42,6 +42,7 @@ class Problem:
         starts: b(0), shape (N, 2).
         goals: d, shape (N, 2).
         name: a label for tables and messages.
+
     """
 
     box: np.ndarray
@@ -74,7 +75,7 @@ class Problem:
 
 
 def log10_beta(positions: np.ndarray, radii: np.ndarray) -> float:
-    """sum over ordered pairs i != j of log10(|b_i - b_j|^2 - rho_ij^2); -inf if any overlap."""
+    """Sum over ordered pairs i != j of log10(|b_i - b_j|^2 - rho_ij^2); -inf if any overlap."""
     diff = positions[:, None, :] - positions[None, :, :]
     c = (diff**2).sum(-1) - (radii[:, None] + radii[None, :]) ** 2
     off = ~np.eye(len(radii), dtype=bool)

@@ -45,6 +45,9 @@ class RunSpec:
     problem: Problem
     params: Params
 
+    def __repr__(self) -> str:
+        return f"RunSpec({self.study}/{self.run_id})"
+
     @property
     def log10_beta(self) -> float:
         return self.problem.log10_beta()
@@ -57,6 +60,9 @@ class Study:
     params: Params
     runs: tuple[RunSpec, ...]
     spec: dict[str, Any]
+
+    def __repr__(self) -> str:
+        return f"Study({self.name!r}, {len(self.runs)} runs)"
 
     def fingerprint(self) -> str:
         """Hash of everything that determines the results: used to refuse mixing outputs."""

@@ -1,0 +1,121 @@
+"""Problem files: what loads, and the one-line errors for what does not."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import yaml
+from typer.testing import CliRunner
+
+from pipeline.cli import app
+from pipeline.errors import InputError
+from pipeline.model.problem import load_problem, problem_to_mapping
+from pipeline.model.study import problem_study
+
+runner = CliRunner()
+
+GOOD = {
+    "name": "two",
+    "workspace": {"xmin": 0, "xmax": 40, "ymin": 0, "ymax": 40},
+    "robot": {"radius": 2, "start": [4, 36]},
+    "parts": [
+        {"radius": 2.0, "start": [10, 10], "goal": [20, 20]},
+        {"radius": 3.0, "start": [30, 10], "goal": [27, 20]},
+    ],
+    "params": {"k3": 24, "switch_budget": 40},
+}
+
+
+def write(tmp_path, data, name="p.yaml"):
+    path = tmp_path / name
+    text = json.dumps(data) if name.endswith(".json") else yaml.safe_dump(data)
+    path.write_text(text)
+    return path
+
+
+def test_round_trip(tmp_path):
+    prob, params = load_problem(write(tmp_path, GOOD))
+    assert prob.n_parts == 2 and params == {"k3": 24, "switch_budget": 40}
+    again, _ = load_problem(write(tmp_path, problem_to_mapping(prob, params), "q.json"))
+    np.testing.assert_array_equal(again.goals, prob.goals)
+
+
+def test_cli_runs_a_problem_file(tmp_path, warm):
+    path = write(tmp_path, GOOD)
+    r = runner.invoke(app, ["simulate", "--problem", str(path), "--out", str(tmp_path / "out")])
+    assert r.exit_code == 0, r.output
+    assert (tmp_path / "out" / "runs.parquet").exists()
+    assert "two" in r.stdout
+
+
+def mutate(path: str, value):
+    data = json.loads(json.dumps(GOOD))
+    *keys, last = path.split(".")
+    node = data
+    for k in keys:
+        node = node[int(k)] if k.isdigit() else node[k]
+    if value is KeyError:
+        del node[int(last) if last.isdigit() else last]
+    else:
+        node[int(last) if last.isdigit() else last] = value
+    return data
+
+
+BAD = [
+    ("parts.1.start", [11, 10], "parts[1].start: overlaps parts[0].start"),
+    ("parts.1.goal", [21, 21], "parts[1].goal: overlaps parts[0].goal"),
+    ("parts.0.start", [1, 10], "parts[0].start"),  # outside the workspace
+    ("parts.0.radius", -1, "parts[0].radius: must be a positive"),
+    ("parts.0.radius", 0, "parts[0].radius: must be a positive"),
+    ("parts.0.goal", [float("nan"), 3], "parts[0].goal[0]: must be finite"),
+    ("parts.0.start", "here", "parts[0].start: expected [x, y]"),
+    ("parts.0.radius", "big", "parts[0].radius: expected a number"),
+    ("parts.0.raduis", 2, "parts[0].raduis: unknown key"),
+    ("robot.start", [10, 10], "robot.start: overlaps parts[0].start"),
+    ("robot.speed", 1, "robot.speed: unknown key"),
+    ("workspace.xmax", -5, "workspace"),
+    ("parts", [], "parts: need at least one part"),
+    ("params.k4", 3, "params.k4: unknown parameter"),
+    ("params.k3", -2, "params.k3: must be a positive"),
+    ("params.variant", "fancy", "params.variant: must be one of"),
+    ("workspace", KeyError, "problem.workspace: missing"),
+]
+
+
+@pytest.mark.parametrize(("field", "value", "message"), BAD, ids=[b[2].split(":")[0] + "-" + str(i) for i, b in enumerate(BAD)])
+def test_bad_problem_is_one_line_exit_2(tmp_path, field, value, message):
+    path = write(tmp_path, mutate(field, value), "p.json")
+    r = runner.invoke(app, ["simulate", "--problem", str(path), "--out", str(tmp_path / "out")])
+    assert r.exit_code == 2, r.output
+    assert message in r.stderr
+    assert "Traceback" not in r.output
+    assert len(r.stderr.strip().splitlines()) == 1
+    with pytest.raises(InputError):
+        problem_study(path)
+    assert not (tmp_path / "out").exists()  # nothing written for bad input
+
+
+@pytest.mark.parametrize("content", ["workspace: [0, 1", "{]", ""])
+def test_unparseable_file(tmp_path, content):
+    path = tmp_path / "p.yaml"
+    path.write_text(content)
+    r = runner.invoke(app, ["simulate", "--problem", str(path)])
+    assert r.exit_code == 2 and "Traceback" not in r.output
+    assert str(path) in r.stderr or "problem" in r.stderr
+
+
+def test_missing_file_and_bad_options(tmp_path):
+    r = runner.invoke(app, ["simulate", "--problem", str(tmp_path / "nope.yaml")])
+    assert r.exit_code == 2 and "no such file" in r.stderr
+    r = runner.invoke(app, ["simulate", "--study", "nosuch"])
+    assert r.exit_code == 2 and "not a built-in study" in r.stderr
+    r = runner.invoke(app, ["simulate", "--set", "k3", "--out", str(tmp_path / "o")])
+    assert r.exit_code == 2 and "KEY=VALUE" in r.stderr
+    r = runner.invoke(app, ["simulate", "--set", "k9=3", "--out", str(tmp_path / "o")])
+    assert r.exit_code == 2 and "unknown parameter" in r.stderr
+    r = runner.invoke(app, ["simulate", "--set", "k3=abc", "--out", str(tmp_path / "o")])
+    assert r.exit_code == 2 and "expected a float" in r.stderr
+    r = runner.invoke(app, ["simulate", "--study", "smoke", "--goal", "z", "--out", str(tmp_path / "o")])
+    assert r.exit_code == 2 and "not a goal" in r.stderr

@@ -1,0 +1,70 @@
+"""A study killed (or interrupted) at any moment resumes to exactly the uninterrupted tables."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+from .test_study import read_all
+
+ARGS = ["-m", "pipeline.cli", "simulate", "--study", "paper", "--goal", "a", "--goal", "f", "--jobs", "1", "-q"]
+N_RUNS = 50
+
+
+def start(out):
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    return subprocess.Popen([sys.executable, *ARGS, "--out", str(out)], env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+
+
+def wait_for_checkpoints(out, n, proc, timeout=120):
+    t0 = time.time()
+    while time.time() - t0 < timeout:
+        d = out / ".checkpoints"
+        if d.exists() and len(list(d.glob("*.json"))) >= n:
+            return
+        if proc.poll() is not None:
+            pytest.fail(f"the study ended before it could be interrupted: {proc.stderr.read().decode()}")
+        time.sleep(0.005)
+    pytest.fail("no checkpoints appeared")
+
+
+def finish(out):
+    r = subprocess.run([sys.executable, *ARGS, "--out", str(out)], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    return r
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory, ):
+    out = tmp_path_factory.mktemp("ref") / "study"
+    finish(out)
+    return read_all(out)
+
+
+@pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGINT])
+def test_interrupted_study_resumes_to_the_same_tables(tmp_path, reference, sig):
+    out = tmp_path / "study"
+    proc = start(out)
+    wait_for_checkpoints(out, 3, proc)
+    proc.send_signal(sig)
+    proc.wait(timeout=60)
+    if sig == signal.SIGINT:
+        assert proc.returncode == 130
+        assert "resume" in proc.stderr.read().decode()
+    done = len(list((out / ".checkpoints").glob("*.json")))
+    assert done < N_RUNS, "the study finished before the signal: nothing was interrupted"
+    assert not (out / "runs.parquet").exists()  # the combined tables come only at the end
+    finish(out)
+    got = read_all(out)
+    assert got.keys() == reference.keys()
+    for k in got:
+        assert got[k] == reference[k], k
+    stray = [p for p in out.rglob("*") if p.name.endswith(".tmp")]
+    assert not stray
+    assert len(list((out / "states").glob("*.parquet"))) == N_RUNS

@@ -1,0 +1,81 @@
+"""The built-in studies: the paper's design, selection, and the determinism of its tables."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from pipeline.executors import InlineExecutor, LocalExecutor
+from pipeline.model.paper import PAPER_LOG10_BETA
+from pipeline.model.study import builtin_studies, load_study
+from pipeline.runner import Outputs, run_study, warm_up
+
+
+def test_paper_study_design():
+    st = load_study("paper")
+    assert len(st.runs) == 150
+    goals = sorted({r.goal for r in st.runs})
+    assert goals == list("abcdef")
+    for g, target in PAPER_LOG10_BETA.items():
+        specs = [r for r in st.runs if r.goal == g]
+        assert len(specs) == 25
+        for r in specs:
+            assert abs(r.log10_beta - target) <= 0.02
+    # the same 25 starts for every goal (common random numbers), all different from each other
+    by_goal = {g: [r.problem.starts for r in st.runs if r.goal == g] for g in goals}
+    for g in goals:
+        for a, b in zip(by_goal["a"], by_goal[g]):
+            np.testing.assert_array_equal(a, b)
+    assert len({r.problem.starts.tobytes() for r in st.runs}) == 25
+    p = st.runs[0].problem
+    np.testing.assert_array_equal(sorted(p.radii), [2.5, 3.0, 3.5, 4.0, 4.5, 5.0])
+    assert p.robot_radius == 3.0 and tuple(p.box) == (0, 80, 0, 80)
+    assert p.robot_start[0] < 10 and p.robot_start[1] > 70  # upper-left corner
+    # difficulty: the goals get tighter from a to f
+    betas = [np.mean([r.log10_beta for r in st.runs if r.goal == g]) for g in goals]
+    assert betas == sorted(betas, reverse=True)
+
+
+def test_overrides_and_selection():
+    st = load_study("paper", {"k3": 32.0})
+    assert st.params.k3 == 32.0 and all(r.params.k3 == 32.0 for r in st.runs)
+    sub = st.select(goals=["f"], max_starts=2)
+    assert [r.run_id for r in sub.runs] == ["f-00", "f-01"]
+    assert st.fingerprint() != load_study("paper").fingerprint()
+    assert "paper" in builtin_studies() and "smoke" in builtin_studies()
+
+
+def read_all(d):
+    files = sorted(p.relative_to(d) for p in d.rglob("*.parquet") if p.name != "timings.parquet")
+    return {str(f): (d / f).read_bytes() for f in files}
+
+
+@pytest.mark.parametrize("jobs", [1, 2])
+def test_same_study_same_tables_bit_for_bit(tmp_path, warm, jobs):
+    st = load_study("smoke")
+    ex = InlineExecutor() if jobs == 1 else LocalExecutor(jobs, warm_up)
+    a = run_study(st, Outputs(tmp_path / "a"), ex)
+    b = run_study(st, Outputs(tmp_path / "b"), InlineExecutor())
+    assert a.computed == b.computed == len(st.runs)
+    fa, fb = read_all(tmp_path / "a"), read_all(tmp_path / "b")
+    assert fa.keys() == fb.keys() and len(fa) == 3 + len(st.runs)
+    for k in fa:
+        assert fa[k] == fb[k], k
+    runs = pd.read_parquet(tmp_path / "a" / "runs.parquet")
+    assert list(runs["run_id"]) == [r.run_id for r in st.runs]
+    # run again into the same directory: everything reused, same bytes
+    c = run_study(st, Outputs(tmp_path / "a"), InlineExecutor())
+    assert c.reused == len(st.runs) and c.computed == 0
+    assert read_all(tmp_path / "a") == fa
+
+
+def test_a_different_study_is_not_mixed_in(tmp_path, warm):
+    from pipeline.errors import InputError
+
+    st = load_study("smoke").select(max_starts=1)
+    run_study(st, Outputs(tmp_path / "a"))
+    with pytest.raises(InputError, match="different study or parameters"):
+        run_study(load_study("smoke", {"k3": 30.0}).select(max_starts=1), Outputs(tmp_path / "a"))
+    out = run_study(load_study("smoke", {"k3": 30.0}).select(max_starts=1), Outputs(tmp_path / "a"), fresh=True)
+    assert out.computed == 2
