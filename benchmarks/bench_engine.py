@@ -49,7 +49,7 @@ def cli_wall(args: list[str], env: dict[str, str] | None = None, repeats: int = 
     for _ in range(repeats):
         with tempfile.TemporaryDirectory() as d:
             t0 = time.perf_counter()
-            subprocess.run([sys.executable, "-m", "pipeline.cli", "simulate", "--out", d, "-q", *args],
+            subprocess.run([sys.executable, "-m", "pipeline", "simulate", "--out", d, "-q", *args],
                            check=True, env={**os.environ, **(env or {})})
             best = min(best, time.perf_counter() - t0)
     return best

@@ -199,12 +199,9 @@ def studies() -> None:
 
 
 # Stages with their own modules register their commands on `app` when imported.
-from pipeline import cli_analyse, cli_log  # noqa: E402,F401
+from pipeline import cli_analyse, cli_log, cli_sweep  # noqa: E402,F401
 
 
 def main() -> None:  # pragma: no cover - the console script
     app()
 
-
-if __name__ == "__main__":  # pragma: no cover
-    sys.exit(app())

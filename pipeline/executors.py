@@ -85,3 +85,80 @@ class LocalExecutor:
             for fut in pending:
                 fut.cancel()
             pool.shutdown(wait=True, cancel_futures=True)
+
+
+class DaskExecutor:
+    """Runs on a Dask distributed cluster: an existing one (``address``) or a local one.
+
+    Tasks are submitted with ``pure=False`` (a rerun is a new task) and ``retries``: a task
+    that raises is retried, and a task whose worker dies is rescheduled by the scheduler up
+    to ``distributed.scheduler.allowed-failures`` times (set to ``retries`` here for a local
+    cluster). Results stream back in completion order.
+    """
+
+    def __init__(self, address: str | None = None, jobs: int | None = None, retries: int = 3):
+        self.address = address
+        self.jobs = jobs or default_jobs()
+        self.retries = retries
+
+    def _client(self):
+        try:
+            import dask
+            from distributed import Client, LocalCluster
+        except ImportError:
+            from pipeline.errors import InputError
+
+            raise InputError("--executor dask: install the dask extra (pip install 'disk-assembly[dask]')") from None
+        dask.config.set({"distributed.scheduler.allowed-failures": self.retries})
+        if self.address:
+            try:
+                return Client(self.address, timeout="10s"), None
+            except OSError as exc:
+                from pipeline.errors import InputError
+
+                raise InputError(f"--scheduler {self.address}: cannot connect ({exc})") from None
+        cluster = LocalCluster(n_workers=self.jobs, threads_per_worker=1, processes=True,
+                               host="127.0.0.1", dashboard_address=None)
+        return Client(cluster), cluster
+
+    def run(self, fn, items):
+        from distributed import as_completed
+
+        items = list(items)
+        client, cluster = self._client()
+        try:
+            futures = {client.submit(fn, item, pure=False, retries=self.retries): i for i, item in enumerate(items)}
+            for fut in as_completed(futures):
+                item = items[futures[fut]]
+                try:
+                    yield item, fut.result(), None
+                except (KeyboardInterrupt, SystemExit):
+                    raise
+                except Exception as exc:  # noqa: BLE001 - reported per run by the runner
+                    yield item, None, exc
+        finally:
+            client.close()
+            if cluster is not None:
+                cluster.close()
+
+
+EXECUTORS = ("local", "dask")
+
+
+def make_executor(kind: str, scheduler: str | None = None, jobs: int | None = None, n_runs: int = 2,
+                  retries: int = 3) -> Executor:
+    """The executor a command line asks for (``local`` runs one run inline)."""
+    from pipeline.errors import InputError
+
+    if kind not in EXECUTORS:
+        raise InputError(f"--executor {kind}: expected one of {', '.join(EXECUTORS)}")
+    if scheduler and kind != "dask":
+        raise InputError("--scheduler: only with --executor dask")
+    if kind == "dask":
+        return DaskExecutor(scheduler, jobs, retries)
+    from pipeline.runner import warm_up
+
+    if n_runs <= 1 or jobs == 1:
+        warm_up()
+        return InlineExecutor()
+    return LocalExecutor(jobs, warm_up)

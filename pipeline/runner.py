@@ -17,9 +17,11 @@ killed) leaves only whole files; running it again keeps the finished runs and re
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import shutil
+import tempfile
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -44,6 +46,9 @@ class Outputs:
     directory: Path
     states: bool = True
     record: bool = False
+    # False when workers cannot see ``directory`` (a remote cluster): they write their
+    # per-run files to a scratch directory and return the bytes, which the client writes
+    shared: bool = True
     live: str | None = None  # gRPC URL of a viewer that every simulated run is also streamed to
 
     @property
@@ -83,8 +88,18 @@ def warm_up() -> None:
 
 
 def execute_run(task: tuple[RunSpec, Outputs]) -> dict[str, Any]:
-    """Simulate one run and write its per-run files; return its rows (small, picklable)."""
+    """Simulate one run and write its per-run files; return its rows (small, picklable).
+
+    With ``Outputs.shared`` false the files go to a scratch directory and come back as bytes
+    under ``"files"`` (relative path -> content), for the client to write.
+    """
     spec, out = task
+    if not out.shared:
+        with tempfile.TemporaryDirectory(prefix="disk-assembly-") as scratch:
+            rec = execute_run((spec, dataclasses.replace(out, directory=Path(scratch), shared=True)))
+            rec["files"] = {str(p.relative_to(scratch)): p.read_bytes()
+                            for p in Path(scratch).rglob("*") if p.is_file()}
+            return rec
     t0 = time.perf_counter()
     res = simulate(spec.problem, spec.params)
     compute_s = time.perf_counter() - t0
@@ -191,6 +206,8 @@ def run_study(
             if on_progress:
                 on_progress(spec.run_id, None, False)
             continue
+        for rel, content in rec.pop("files", {}).items():
+            tables.write_bytes(content, out.directory / rel)
         _write_checkpoint(out, fp, rec)
         # through JSON as a resumed run would be: the same types either way, so resumed
         # and uninterrupted studies give the same tables

@@ -12,7 +12,7 @@ import pytest
 
 from .test_study import read_all
 
-ARGS = ["-m", "pipeline.cli", "simulate", "--study", "paper", "--goal", "a", "--goal", "f", "--jobs", "1", "-q"]
+ARGS = ["-m", "pipeline", "simulate", "--study", "paper", "--goal", "a", "--goal", "f", "--jobs", "1", "-q"]
 N_RUNS = 50
 
 

@@ -44,6 +44,7 @@ class RunSpec:
     seed: int
     problem: Problem
     params: Params
+    point: str = ""  # the grid point of a sweep ("k1=8,k3=16"), empty otherwise
 
     def __repr__(self) -> str:
         return f"RunSpec({self.study}/{self.run_id})"
@@ -77,6 +78,7 @@ class Study:
             "params": self.params.as_dict(),
             "runs": [
                 {"run_id": r.run_id, "goal": r.goal, "config": r.config, "seed": r.seed,
+                 "point": r.point, "params": r.params.as_dict() if r.params != self.params else None,
                  "problem": problem_to_mapping(r.problem)}
                 for r in self.runs
             ],

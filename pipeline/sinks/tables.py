@@ -37,6 +37,7 @@ def run_row(spec: RunSpec, res: RunResult) -> dict:
     row = {
         "run_id": spec.run_id,
         "study": spec.study,
+        "point": spec.point,
         "goal": spec.goal,
         "config": spec.config,
         "seed": spec.seed,
@@ -127,14 +128,18 @@ def write_parquet(df: pd.DataFrame, path: Path) -> None:
             tmp.unlink()
 
 
-def write_text(text: str, path: Path) -> None:
+def write_bytes(content: bytes, path: Path) -> None:
     tmp = _atomic_target(path)
     try:
-        tmp.write_text(text, encoding="utf-8")
+        tmp.write_bytes(content)
         os.replace(tmp, path)
     finally:
         if tmp.exists():
             tmp.unlink()
+
+
+def write_text(text: str, path: Path) -> None:
+    write_bytes(text.encode("utf-8"), path)
 
 
 def read_table(path: Path) -> pd.DataFrame:

@@ -1,0 +1,76 @@
+"""Command of the sweep stage: ``sweep`` (a study at every point of a parameter grid)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from pipeline.cli import app, err, out, user_errors
+from pipeline.errors import InputError
+
+
+@app.command()
+@user_errors
+def sweep(
+    study: Annotated[str, typer.Option("--study", "-s", help="Built-in study name or a study file.")] = "paper",
+    grid: Annotated[list[str] | None, typer.Option("--grid", help="KEY=V1,V2,... (repeatable; the sweep is the product).")] = None,
+    sweep_file: Annotated[Path | None, typer.Option("--file", "-f", help="A sweep file (study, grid, seeds, set) instead of --study/--grid.")] = None,
+    seeds: Annotated[int | None, typer.Option("--seeds", min=1, help="Starting configurations per goal [default: the study's].")] = None,
+    sets: Annotated[list[str] | None, typer.Option("--set", help="Fixed override for every point, KEY=VALUE (repeatable).")] = None,
+    out_dir: Annotated[Path | None, typer.Option("--out", "-o", help="Output directory [default: runs/<study>-sweep].")] = None,
+    executor: Annotated[str, typer.Option("--executor", "-e", help="local (process pool) or dask.")] = "local",
+    scheduler: Annotated[str | None, typer.Option("--scheduler", help="Dask scheduler address, e.g. tcp://HOST:8786 [default: start a local cluster].")] = None,
+    shared_dir: Annotated[bool, typer.Option("--shared-dir", help="Dask workers can write to --out themselves (a shared file system); otherwise they return their files to this process.")] = False,
+    jobs: Annotated[int | None, typer.Option("--jobs", "-j", min=1, help="Local worker processes [default: all cores].")] = None,
+    retries: Annotated[int, typer.Option("--retries", min=0, help="Times a run is retried when it fails or its worker dies.")] = 3,
+    fresh: Annotated[bool, typer.Option("--fresh", help="Discard earlier results in the output directory.")] = False,
+    states: Annotated[bool, typer.Option("--states/--no-states", help="Write the per-step states tables.")] = False,
+    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar or summary.")] = False,
+) -> None:
+    """Run a study at every point of a parameter grid into [bold]one[/bold] set of tables.
+
+    Every run's row carries its parameter values and its grid point (column [bold]point[/bold]),
+    so `analyse` and the notebooks can group by any parameter. Resumes like `simulate`.
+    The states tables are off by default (sweeps are large); use --states to keep them.
+    """
+    from pipeline.cli import _overrides
+    from pipeline.executors import make_executor
+    from pipeline.model.sweep import load_sweep, parse_grid_option, sweep_study
+    from pipeline.progress import run_with_progress
+    from pipeline.runner import Outputs
+
+    if sweep_file is not None:
+        if grid:
+            raise InputError("--file and --grid: give one or the other")
+        st = load_sweep(sweep_file)
+    else:
+        parsed: dict = {}
+        for g in grid or []:
+            key, values = parse_grid_option(g)
+            if key in parsed:
+                raise InputError(f"--grid {key}: given twice")
+            parsed[key] = values
+        st = sweep_study(study, parsed, seeds, _overrides(sets))
+    target = out_dir or Path("runs") / st.name
+    ex = make_executor(executor, scheduler, jobs, len(st.runs), retries)
+    outputs = Outputs(target, states=states, shared=executor != "dask" or scheduler is None or shared_dir)
+    result = run_with_progress(st, outputs, ex, fresh=fresh, quiet=quiet, err=err)
+    if not quiet:
+        _print_points(result.runs, f"{st.name}: {len(result.runs)} runs ({result.computed} simulated, "
+                      f"{result.reused} reused) -> {target}")
+    if result.failed:
+        raise typer.Exit(1)
+
+
+def _print_points(runs, title: str) -> None:
+    from rich.table import Table
+
+    table = Table(title=title, title_justify="left")
+    for col in ("point", "runs", "assembled", "npl", "rpl", "switches", "pi@3/part"):
+        table.add_column(col, justify="right")
+    for point, g in runs.groupby("point", sort=False):
+        table.add_row(point, str(len(g)), f"{g['success'].mean():.0%}", f"{g['npl'].mean():.3g}",
+                      f"{g['rpl'].mean():.3g}", f"{g['switches'].mean():.3g}", f"{g['pi_budget'].mean():.3g}")
+    out.print(table)

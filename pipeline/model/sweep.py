@@ -1,0 +1,111 @@
+"""Parameter sweeps: a study run at every point of a parameter grid, as one study.
+
+A sweep is an ordinary Study whose runs are the base study's runs repeated at each grid
+point, with ids ``p<k>-<run_id>`` and a ``point`` label (``k1=8,k3=16``), so the runner,
+its resume logic and the tables need nothing new: every run's row carries every parameter,
+and analyses group by any of them.
+
+A sweep file looks like::
+
+    study: paper            # built-in name or study file
+    grid:                   # parameter -> values; the sweep is their Cartesian product
+      k3: [16, 24, 32, 48]
+      k1: [8, 32]
+    seeds: 10               # optional: starting configurations per goal
+    set: {switch_budget: 100}   # optional: fixed overrides for every point
+"""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import fields, replace
+from pathlib import Path
+from typing import Any
+
+from pipeline.errors import InputError
+from pipeline.model.params import Params, parse_override
+from pipeline.model.problem import _mapping, read_structured
+from pipeline.model.study import RunSpec, Study, load_study
+
+
+def parse_grid_option(text: str) -> tuple[str, list[Any]]:
+    """``k3=16,24,32`` -> ("k3", [16.0, 24.0, 32.0]), typed like the parameter."""
+    if "=" not in text:
+        raise InputError(f"--grid {text!r}: expected KEY=V1,V2,..., e.g. k3=16,24,32")
+    key, raw = text.split("=", 1)
+    values = [parse_override(f"{key.strip()}={v.strip()}")[1] for v in raw.split(",") if v.strip()]
+    if not values:
+        raise InputError(f"--grid {key}: no values")
+    return key.strip(), values
+
+
+def _label(value: Any) -> str:
+    return f"{value:g}" if isinstance(value, float) else str(value)
+
+
+def grid_points(grid: dict[str, list[Any]]) -> list[dict[str, Any]]:
+    keys = list(grid)
+    for k, vals in grid.items():
+        if len(set(map(repr, vals))) != len(vals):
+            raise InputError(f"--grid {k}: repeated values")
+    return [dict(zip(keys, combo)) for combo in itertools.product(*(grid[k] for k in keys))]
+
+
+def sweep_study(
+    base: str,
+    grid: dict[str, list[Any]],
+    seeds: int | None = None,
+    overrides: dict[str, Any] | None = None,
+    name: str | None = None,
+) -> Study:
+    """The base study at every grid point (the points in grid order, runs in study order)."""
+    if not grid:
+        raise InputError("sweep: give at least one --grid KEY=V1,V2,...")
+    known = {f.name for f in fields(Params)}
+    for k in grid:
+        if k not in known:
+            raise InputError(f"--grid {k}: unknown parameter (known: {', '.join(sorted(known))})")
+    st = load_study(base, overrides)
+    if seeds is not None:
+        if seeds < 1:
+            raise InputError("--seeds: must be at least 1")
+        if "starts" in st.spec:
+            spec = {**st.spec, "starts": {**st.spec["starts"], "count": seeds}}
+            from pipeline.model.study import study_from_mapping
+
+            st = study_from_mapping(spec, overrides)
+        else:
+            raise InputError("--seeds: this study has no random starts to draw more of")
+    runs: list[RunSpec] = []
+    points = grid_points(grid)
+    width = len(str(len(points) - 1))
+    for k, point in enumerate(points):
+        label = ",".join(f"{key}={_label(v)}" for key, v in point.items())
+        for r in st.runs:
+            runs.append(replace(r, run_id=f"p{k:0{width}d}-{r.run_id}", params=r.params.replace(**point),
+                                point=label))
+    sweep_name = name or f"{st.name}-sweep"
+    spec = {"sweep": {"study": st.spec, "grid": grid, "seeds": seeds, "set": overrides or {}}}
+    return Study(sweep_name, f"{st.name} over {' x '.join(f'{k}({len(v)})' for k, v in grid.items())}",
+                 st.params, tuple(runs), spec)
+
+
+def load_sweep(path: Path) -> Study:
+    """A sweep file (see the module docstring)."""
+    data = _mapping(read_structured(path), "sweep", {"study", "grid", "seeds", "set", "name"}, {"study", "grid"})
+    grid = data["grid"]
+    if not isinstance(grid, dict) or not grid:
+        raise InputError("grid: expected a mapping parameter -> list of values")
+    typed: dict[str, list[Any]] = {}
+    for k, vals in grid.items():
+        if not isinstance(vals, list) or not vals:
+            raise InputError(f"grid.{k}: expected a non-empty list")
+        typed[k] = [parse_override(f"{k}={v}")[1] for v in vals]
+    fixed = data.get("set") or {}
+    if not isinstance(fixed, dict):
+        raise InputError("set: expected a mapping parameter -> value")
+    overrides = dict(parse_override(f"{k}={v}") for k, v in fixed.items())
+    seeds = data.get("seeds")
+    if seeds is not None and (isinstance(seeds, bool) or not isinstance(seeds, int)):
+        raise InputError(f"seeds: expected an integer, got {seeds!r}")
+    return sweep_study(str(data["study"]), typed, seeds, overrides, data.get("name") or path.stem)

@@ -1,0 +1,48 @@
+"""Running a study with a progress bar and a summary: shared by `simulate` and `sweep`."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import typer
+from rich.console import Console
+from rich.markup import escape
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+
+from pipeline.executors import Executor
+from pipeline.model.study import Study
+from pipeline.runner import Outputs, StudyOutcome, run_study
+
+
+def run_with_progress(study: Study, outputs: Outputs, executor: Executor, *, fresh: bool, quiet: bool,
+                      err: Console) -> StudyOutcome:
+    """Run the study showing runs done, runs not assembled, failures and an ETA; Ctrl-C
+    keeps the finished runs and exits 130."""
+    counts = {"not assembled": 0, "failed": 0}
+    with Progress(
+        TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
+        TextColumn("{task.fields[status]}"), TimeElapsedColumn(), TextColumn("eta"), TimeRemainingColumn(),
+        console=err, transient=True, disable=quiet,
+    ) as progress:
+        task = progress.add_task(f"simulate {study.name}", total=len(study.runs), status="")
+
+        def on_progress(run_id: str, row: dict[str, Any] | None, reused: bool) -> None:
+            if row is None:
+                counts["failed"] += 1
+            elif not row["success"]:
+                counts["not assembled"] += 1
+            status = f"not assembled: {counts['not assembled']}"
+            if counts["failed"]:
+                status += f" [red]failed: {counts['failed']}[/]"
+            progress.update(task, advance=1, status=status)
+
+        try:
+            result = run_study(study, outputs, executor, fresh=fresh, on_progress=on_progress)
+        except KeyboardInterrupt:
+            progress.stop()
+            err.print(f"interrupted: finished runs are kept in {outputs.directory}; "
+                      "run the same command again to resume", highlight=False)
+            raise typer.Exit(130) from None
+    for run_id, why in result.failed:
+        err.print(f"[red]run {run_id} failed:[/] {escape(why)}", highlight=False)
+    return result
