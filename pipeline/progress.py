@@ -17,7 +17,8 @@ from pipeline.runner import Outputs, StudyOutcome, run_study
 def run_with_progress(study: Study, outputs: Outputs, executor: Executor, *, fresh: bool, quiet: bool,
                       err: Console) -> StudyOutcome:
     """Run the study showing runs done, runs not assembled, failures and an ETA; Ctrl-C
-    keeps the finished runs and exits 130."""
+    keeps the finished runs and exits 130.
+    """
     counts = {"not assembled": 0, "failed": 0}
     with Progress(
         TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
