@@ -7,18 +7,20 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from pipeline.engine.simulate import simulate
-from pipeline.model.params import Params
+from pipeline.model.params import NEXT_PART_RULES, VARIANTS, Params
 
 from .conftest import random_problem
 from .safety import assert_safe, safety_margins
 
 
-@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
-@given(seed=st.integers(0, 2**31 - 1), n=st.integers(1, 6), variant=st.sampled_from(["corrected", "printed"]),
-       k1=st.sampled_from([2.0, 32.0]), k3=st.sampled_from([6.0, 24.0]))
-def test_no_step_violates_safety(warm, seed, n, variant, k1, k3):
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(seed=st.integers(0, 2**31 - 1), n=st.integers(1, 6), variant=st.sampled_from(VARIANTS),
+       rule=st.sampled_from(NEXT_PART_RULES), k1=st.sampled_from([2.0, 32.0]), k3=st.sampled_from([6.0, 24.0]),
+       k3_clear=st.sampled_from([1.0, 2.0]), k3_anneal=st.sampled_from([1.0, 2.0]))
+def test_no_step_violates_safety(warm, seed, n, variant, rule, k1, k3, k3_clear, k3_anneal):
     p = random_problem(seed, n)
-    params = Params(k1=k1, k3=k3, variant=variant, log_all=True, switch_budget=12, max_steps=60_000)
+    params = Params(k1=k1, k3=k3, variant=variant, next_part=rule, k3_clear=k3_clear, k3_anneal=k3_anneal,
+                    log_all=True, switch_budget=12, max_steps=60_000)
     res = simulate(p, params)
     assert res.trace.shape[0] == res.steps + 1  # log_all: one row per step (plus the start)
     assert_safe(p, res.trace)

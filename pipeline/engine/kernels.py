@@ -35,6 +35,8 @@ R_ASSEMBLED = 6  # every part within goal_tol of its goal
 R_FIXED_POINT = 7  # every part tabu: the game is at a fixed point
 R_SWITCH_BUDGET = 8  # the switch budget is spent
 R_STEP_BUDGET = 9  # the integration-step budget is spent
+R_RELAXED = 10  # fixed point with an annealed k3: k3 lowered, tabu cleared, the game goes on
+R_MATE_RETRY = 11  # mate-part blocked: tried again with k2 * k2_retry
 
 # How a continuous segment ended (events table `cause`).
 C_NONE = 0
@@ -44,6 +46,18 @@ C_CLEARANCE = 3  # the clearance bound left no step of at least h_min
 C_CONTACT = 4  # mate-part: the robot reached contact with the part
 C_SEGMENT_BUDGET = 5  # max_segment_steps reached
 C_NO_GRADIENT = 6  # the gradient vanished or was not finite
+
+# Policy variants (Params.variant): the navigation functions used by every controller.
+VARIANT_CORRECTED = 0  # the paper's functions with the fixes of notes/paper.md (default)
+VARIANT_PRINTED = 1  # beta_m exactly as printed (robot factor (r-b_i).(b_m-b_i)-rho^2, all i)
+VARIANT_BOUNDED = 2  # Rimon-Koditschek bounded form gamma / (gamma^k + beta)^(1/k)
+
+# Next-part rules (Params.next_part).
+RULE_STEEPEST = 0  # the paper: argmax_m |D_m phi|
+RULE_CLEAR_PATH = 1  # unplaced parts whose straight tow to the goal is clear first, then steepest
+RULE_FARTHEST = 2  # the unplaced part farthest from its goal
+RULE_ROUND_ROBIN = 3  # unplaced parts in turn, in index order
+RULE_NEAREST = 4  # the unplaced part nearest to the robot
 
 INF = np.inf
 
@@ -362,19 +376,52 @@ def _log_event(buf, n, step, t, frm, to, part, reason, cause):
 
 
 @njit(cache=True, inline="always")
-def _potential(mode, x, cg, m, P, G, R, rho_r, k2, k3, box, printed, grad, value):
+def _potential(mode, x, cg, m, P, G, R, rho_r, k2, k3, box, variant, grad, value):
     if mode == MODE_MATE:
-        return mate_potential(x[0], x[1], m, P, R, rho_r, k2, box, grad, value)
-    return move_potential(x[0], x[1], x[2], cg, m, P, G, R, rho_r, k3, box, printed, grad, value)
+        F = mate_potential(x[0], x[1], m, P, R, rho_r, k2, box, grad, value)
+    else:
+        F = move_potential(x[0], x[1], x[2], cg, m, P, G, R, rho_r, k3, box, variant == VARIANT_PRINTED,
+                           grad, value)
+    if variant == VARIANT_BOUNDED and value and math.isfinite(F):
+        return _bounded_log(F, k2 if mode == MODE_MATE else k3)
+    return F
 
 
 @njit(cache=True, inline="always")
-def _direction(mode, x, cg, m, P, G, R, rho_r, k2, k3, box, printed, grad, d):
-    """Unit descent direction of the active potential; returns (F, ok), F = 0 where feasible
-    (the value itself is computed only for logged rows).
+def _bounded_log(F: float, k: float) -> float:
+    """Log of gamma / (gamma^k + beta)^(1/k) from F = log(gamma^k / beta).
+
+    The bounded form is (phi / (1 + phi))^(1/k) of the unbounded phi = gamma^k / beta: a
+    monotone transform, so its level sets and normalised descent directions are the same.
     """
-    F = _potential(mode, x, cg, m, P, G, R, rho_r, k2, k3, box, printed, grad, False)
+    return (F - (F + math.log1p(math.exp(-F)) if F > 0 else math.log1p(math.exp(F)))) / k
+
+
+@njit(cache=True, inline="always")
+def _bounded_scale(F: float, k: float) -> float:
+    """D log(bounded) / d F = 1 / (k (1 + e^F)): the factor on the unbounded gradient.
+
+    It underflows to 0 where F > ~745: there the bounded form has no usable gradient in
+    float64 and the controller is blocked (the one place the variants differ).
+    """
+    if F > 745.0:
+        return 0.0
+    return 1.0 / (k * (1.0 + math.exp(F)))
+
+
+@njit(cache=True, inline="always")
+def _direction(mode, x, cg, m, P, G, R, rho_r, k2, k3, box, variant, grad, d):
+    """Unit descent direction of the active potential; returns (F, ok), F = 0 where feasible
+    (the value itself is computed only for logged rows, and for the bounded variant).
+    """
+    bounded = variant == VARIANT_BOUNDED
+    F = _potential(mode, x, cg, m, P, G, R, rho_r, k2, k3, box, VARIANT_CORRECTED if bounded else variant,
+                   grad, bounded)
     nd = 2 if mode == MODE_MATE else 3
+    if bounded and math.isfinite(F):
+        sc = _bounded_scale(F, k2 if mode == MODE_MATE else k3)
+        for k in range(nd):
+            grad[k] *= sc
     nrm = 0.0
     for k in range(nd):
         nrm += grad[k] * grad[k]
@@ -390,7 +437,7 @@ def _direction(mode, x, cg, m, P, G, R, rho_r, k2, k3, box, printed, grad, d):
 
 @njit(cache=True)
 def _segment(
-    mode, m, r, P, G, R, rho_r, box, k2, k3, printed, cg, th0,
+    mode, m, r, P, G, R, rho_r, box, k2, k3, variant, cg, th0,
     h_init, h_min, h_max, atol, dtol, stall_window, stall_dist, mate_tol,
     max_segment_steps, step0, t0, log_arc, log_rel, log_all,
     trace, nt, stats,
@@ -420,7 +467,7 @@ def _segment(
     d2 = np.zeros(3)
     grad = np.zeros(3)
     xt = np.empty(3)
-    F, ok = _direction(mode, x, cg, m, P, G, R, rho_r, k2, k3, box, printed, grad, d)
+    F, ok = _direction(mode, x, cg, m, P, G, R, rho_r, k2, k3, box, variant, grad, d)
     if not ok:
         return C_NO_GRADIENT, trace, nt
     h = h_init
@@ -452,19 +499,23 @@ def _segment(
             cause = C_SEGMENT_BUDGET
             break
         h = min(h, h_max)
-        if hb < h_min:
+        # A step limited by clearance may go below h_min: the robot must be able to creep
+        # away from the part it has just released (left at the mating gap, < mate_tol).
+        # h_min only bounds the steps that error control shrinks (a critical point).
+        if hb < 0.01 * h_min:
             cause = C_CLEARANCE
             break
         h = min(h, hb)
+        h_floor = min(h_min, hb)
         accepted = False
         fac = 1.0
         Ft = F
-        while h >= h_min:
+        while h >= h_floor:
             for k in range(3):
                 xt[k] = x[k] + h * d[k]
             if mode == MODE_MOVE:
                 xt[2] = x[2] + h * d[2] / cg
-            Ft, okt = _direction(mode, xt, cg, m, P, G, R, rho_r, k2, k3, box, printed, grad, d2)
+            Ft, okt = _direction(mode, xt, cg, m, P, G, R, rho_r, k2, k3, box, variant, grad, d2)
             stats[5] += 1.0
             if not okt or not math.isfinite(Ft):
                 h *= 0.5
@@ -484,7 +535,7 @@ def _segment(
                     xt[k] = x[k] + 0.5 * h * (d[k] + d2[k])
                 if mode == MODE_MOVE:
                     xt[2] = x[2] + 0.5 * h * (d[2] + d2[2]) / cg
-                Ft, okt = _direction(mode, xt, cg, m, P, G, R, rho_r, k2, k3, box, printed, grad, d2)
+                Ft, okt = _direction(mode, xt, cg, m, P, G, R, rho_r, k2, k3, box, variant, grad, d2)
                 stats[5] += 1.0
                 if not okt or not math.isfinite(Ft):
                     h *= 0.5
@@ -541,7 +592,7 @@ def _segment(
             or cause != C_NONE
         ):
             cl = min_clearance(x[0], x[1], rho_r, P, R, m if mode == MODE_MOVE else -1, box)
-            F = _potential(mode, x, cg, m, P, G, R, rho_r, k2, k3, box, printed, grad, True)
+            F = _potential(mode, x, cg, m, P, G, R, rho_r, k2, k3, box, variant, grad, True)
             trace, nt = _log_state(trace, nt, step, t, mode, m, x[0], x[1], P, F, cl)
             lr[0] = x[0]
             lr[1] = x[1]
@@ -556,12 +607,84 @@ def _segment(
     # the segment's last state is always a logged row (events sit on logged steps)
     if nt == 0 or trace[nt - 1, 0] != step:
         cl = min_clearance(x[0], x[1], rho_r, P, R, m if mode == MODE_MOVE else -1, box)
-        F = _potential(mode, x, cg, m, P, G, R, rho_r, k2, k3, box, printed, grad, True)
+        F = _potential(mode, x, cg, m, P, G, R, rho_r, k2, k3, box, variant, grad, True)
         trace, nt = _log_state(trace, nt, step, t, mode, m, x[0], x[1], P, F, cl)
     stats[2] = step
     stats[3] = t
     stats[4] = x[2]
     return cause, trace, nt
+
+
+# --------------------------------------------------------------------------------------
+# Next-part rules
+# --------------------------------------------------------------------------------------
+
+
+@njit(cache=True)
+def tow_path_clear(m: int, P: np.ndarray, G: np.ndarray, R: np.ndarray) -> bool:
+    """Whether part m could slide straight to its goal: no other part within rho_m + rho_i
+    of the segment b_m -> d_m.
+    """
+    ax, ay = P[m, 0], P[m, 1]
+    vx, vy = G[m, 0] - ax, G[m, 1] - ay
+    L2 = vx * vx + vy * vy
+    for i in range(P.shape[0]):
+        if i == m:
+            continue
+        wx, wy = P[i, 0] - ax, P[i, 1] - ay
+        u = 0.0 if L2 == 0.0 else min(1.0, max(0.0, (wx * vx + wy * vy) / L2))
+        dx, dy = wx - u * vx, wy - u * vy
+        if dx * dx + dy * dy <= (R[m] + R[i]) ** 2:
+            return False
+    return True
+
+
+@njit(cache=True)
+def select_part(rule: int, P: np.ndarray, G: np.ndarray, R: np.ndarray, r: np.ndarray,
+                scores: np.ndarray, tabu: np.ndarray, goal_tol: float, last: int) -> int:
+    """The part next-part hands to mate-part, or -1 when every part is tabu (a fixed point).
+
+    ``steepest`` is the paper's rule. The others prefer parts not yet within goal_tol of their
+    goal ("unplaced") and fall back to the steepest part once every non-tabu part is placed.
+    """
+    n = P.shape[0]
+    best = -1.0
+    m = -1
+    for i in range(n):
+        if not tabu[i] and scores[i] > best:
+            best = scores[i]
+            m = i
+    if rule == RULE_STEEPEST or m < 0:
+        return m
+    steepest = m
+    m = -1
+    best = -INF
+    best_clear = False
+    for k in range(n):
+        i = (last + 1 + k) % n if rule == RULE_ROUND_ROBIN else k
+        if tabu[i]:
+            continue
+        err = math.sqrt((P[i, 0] - G[i, 0]) ** 2 + (P[i, 1] - G[i, 1]) ** 2)
+        if err <= goal_tol:
+            continue
+        if rule == RULE_ROUND_ROBIN:
+            return i
+        if rule == RULE_FARTHEST:
+            key = err
+        elif rule == RULE_NEAREST:
+            key = -math.sqrt((P[i, 0] - r[0]) ** 2 + (P[i, 1] - r[1]) ** 2)
+        else:  # RULE_CLEAR_PATH: parts with a clear straight tow first, steepest among them
+            clear = tow_path_clear(i, P, G, R)
+            if clear and not best_clear:
+                best = -INF
+                best_clear = True
+            elif best_clear and not clear:
+                continue
+            key = scores[i]
+        if key > best:
+            best = key
+            m = i
+    return m if m >= 0 else steepest
 
 
 # --------------------------------------------------------------------------------------
@@ -580,6 +703,9 @@ def run_automaton(
     k1: float,
     k2: float,
     k3: float,
+    k3_anneal: float,
+    k3_clear: float,
+    k2_retry: float,
     goal_tol: float,
     mate_tol: float,
     progress_min: float,
@@ -593,7 +719,8 @@ def run_automaton(
     switch_budget: int,
     max_steps: int,
     max_segment_steps: int,
-    printed: bool,
+    variant: int,
+    rule: int,
     log_arc: float,
     log_rel: float,
     log_all: bool,
@@ -630,6 +757,7 @@ def run_automaton(
     trace, nt = _log_state(trace, nt, 0, 0.0, MODE_NEXT, -1, r[0], r[1], P, logphi, cl)
     events, ne = _log_event(events, ne, 0, 0.0, MODE_NEXT, MODE_NEXT, -1, R_START, C_NONE)
     last_m = -1
+    k3c = k3 * k3_anneal
     while True:
         # ---- next-part (S1): u = 0, pick the part of steepest descent of phi ----
         if switches == pi_budget_switches and pi_budget < 0.0:
@@ -642,13 +770,21 @@ def run_automaton(
         elif step >= max_steps:
             term = R_STEP_BUDGET
         logphi = selection_scores(P, G, R, k1, scores)
-        m = -1
-        best = -1.0
-        if term < 0:
+        if variant == VARIANT_BOUNDED:
+            sc = _bounded_scale(logphi, k1)
             for i in range(n):
-                if not tabu[i] and scores[i] > best:
-                    best = scores[i]
-                    m = i
+                scores[i] *= sc
+            logphi = _bounded_log(logphi, k1)
+        m = -1
+        if term < 0:
+            m = select_part(rule, P, G, R, r, scores, tabu, goal_tol, last_m)
+            if m < 0 and k3c > k3:
+                # annealed move-part: a deadlock of the goal-greedy psi_m (large k3) is
+                # retried with a smaller k3, whose parts move out of each other's way more
+                k3c = max(k3, 0.5 * k3c)
+                tabu[:] = False
+                events, ne = _log_event(events, ne, step, t, MODE_NEXT, MODE_NEXT, -1, R_RELAXED, C_NONE)
+                m = select_part(rule, P, G, R, r, scores, tabu, goal_tol, last_m)
             if m < 0:
                 term = R_FIXED_POINT
         if term >= 0:
@@ -659,12 +795,24 @@ def run_automaton(
         events, ne = _log_event(events, ne, step, t, MODE_NEXT, MODE_MATE, m, R_SELECTED, C_NONE)
         # ---- mate-part (S2): descend phi_m with the robot ----
         cause, trace, nt = _segment(
-            MODE_MATE, m, r, P, G, R, rho_r, box, k2, k3, printed, 1.0, 0.0,
+            MODE_MATE, m, r, P, G, R, rho_r, box, k2, k3c, variant, 1.0, 0.0,
             h_init, h_min, h_max, atol, dtol, stall_window, stall_dist, mate_tol,
             max_segment_steps, step, t, log_arc, log_rel, log_all, trace, nt, stats,
         )
         step = int(stats[2])
         t = stats[3]
+        if cause != C_CONTACT and k2_retry != 1.0:
+            # a blocked mate is often a spurious minimum of phi_m behind other parts; a
+            # larger k2 flattens the obstacle terms relative to the goal (Rimon-Koditschek:
+            # large enough k makes phi_m a navigation function), so try once more with it
+            events, ne = _log_event(events, ne, step, t, MODE_MATE, MODE_MATE, m, R_MATE_RETRY, cause)
+            cause, trace, nt = _segment(
+                MODE_MATE, m, r, P, G, R, rho_r, box, k2 * k2_retry, k3c, variant, 1.0, 0.0,
+                h_init, h_min, h_max, atol, dtol, stall_window, stall_dist, mate_tol,
+                max_segment_steps, step, t, log_arc, log_rel, log_all, trace, nt, stats,
+            )
+            step = int(stats[2])
+            t = stats[3]
         if cause != C_CONTACT:
             tabu[m] = True
             events, ne = _log_event(events, ne, step, t, MODE_MATE, MODE_NEXT, m, R_MATE_BLOCKED, cause)
@@ -676,8 +824,11 @@ def run_automaton(
         sx = P[m, 0]
         sy = P[m, 1]
         err0 = math.sqrt((sx - G[m, 0]) ** 2 + (sy - G[m, 1]) ** 2)
+        # goal-greedy when nothing stands between the part and its goal: the obstacle
+        # terms of psi_m then only hold the part back, so weigh the goal more
+        k3m = k3c * k3_clear if k3_clear != 1.0 and tow_path_clear(m, P, G, R) else k3c
         cause, trace, nt = _segment(
-            MODE_MOVE, m, r, P, G, R, rho_r, box, k2, k3, printed, cg, th,
+            MODE_MOVE, m, r, P, G, R, rho_r, box, k2, k3m, variant, cg, th,
             h_init, h_min, h_max, atol, dtol, stall_window, stall_dist, mate_tol,
             max_segment_steps, step, t, log_arc, log_rel, log_all, trace, nt, stats,
         )

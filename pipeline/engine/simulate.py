@@ -10,7 +10,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from pipeline.engine import kernels as K
-from pipeline.model.params import Params
+from pipeline.model.params import NEXT_PART_RULES, VARIANTS, Params
 from pipeline.model.problem import Problem
 
 MODES = ("next-part", "mate-part", "move-part", "done")
@@ -25,6 +25,8 @@ REASONS = (
     "fixed_point",
     "switch_budget",
     "step_budget",
+    "relaxed",
+    "mate_retry",
 )
 CAUSES = ("", "critical_point", "stalled", "clearance", "contact", "segment_budget", "no_gradient")
 TERMINATIONS = ("assembled", "fixed_point", "switch_budget", "step_budget")
@@ -99,6 +101,10 @@ def trace_columns(n_parts: int) -> list[str]:
 def simulate(problem: Problem, params: Params | None = None) -> RunResult:
     """Run the hybrid automaton on ``problem`` until it terminates."""
     p = params or Params()
+    if p.method == "planner":
+        from pipeline.baseline import plan
+
+        return plan(problem, p)
     n = problem.n_parts
     trace, events, summary = K.run_automaton(
         np.ascontiguousarray(problem.box),
@@ -110,6 +116,9 @@ def simulate(problem: Problem, params: Params | None = None) -> RunResult:
         p.k1,
         p.k2,
         p.k3,
+        p.k3_anneal,
+        p.k3_clear,
+        p.k2_retry,
         p.goal_tol,
         p.mate_tol,
         p.progress_min,
@@ -123,7 +132,8 @@ def simulate(problem: Problem, params: Params | None = None) -> RunResult:
         p.switch_budget,
         p.max_steps,
         p.max_segment_steps,
-        p.variant == "printed",
+        VARIANTS.index(p.variant),
+        NEXT_PART_RULES.index(p.next_part),
         p.log_arc,
         p.log_rel,
         p.log_all,

@@ -13,7 +13,10 @@ from typing import Any
 
 from pipeline.errors import InputError
 
-VARIANTS = ("corrected", "printed")
+# in the order of the kernel's codes (pipeline.engine.kernels VARIANT_* and RULE_*)
+VARIANTS = ("corrected", "printed", "bounded")
+NEXT_PART_RULES = ("steepest", "clear-path", "farthest", "round-robin", "nearest")
+METHODS = ("reactive", "planner")
 
 
 @dataclass(frozen=True)
@@ -24,6 +27,12 @@ class Params:
         k1: exponent of gamma in the selection function phi (next-part).
         k2: exponent of gamma_m in the mate-part function phi_m.
         k3: exponent of gamma in the move-part function psi_m.
+        k3_anneal: move-part starts with k3 * k3_anneal and halves it (down to k3) at each
+            fixed point instead of stopping there; 1 (the paper) turns this off.
+        k3_clear: move-part uses k3 * k3_clear for a part whose straight path to its goal is
+            clear of other parts; 1 (the paper) turns this off.
+        k2_retry: a blocked mate-part is retried once with k2 * k2_retry before the part
+            becomes tabu; 1 (the paper) turns this off.
         goal_tol: a part is assembled within this distance of its goal.
         mate_tol: mating succeeds when the robot-part gap falls below this.
         progress_min: a move "achieved something" if the part moved more than
@@ -38,7 +47,13 @@ class Params:
         switch_budget: the run ends after this many next-part selections.
         max_steps: the run ends after this many integration steps.
         max_segment_steps: a segment ends after this many steps.
-        variant: ``corrected`` (default) or ``printed`` (beta_m exactly as in the paper).
+        variant: the navigation functions: ``corrected`` (default), ``printed`` (beta_m
+            exactly as in the paper) or ``bounded`` (Rimon-Koditschek gamma/(gamma^k+beta)^(1/k)).
+        next_part: the next-part rule: ``steepest`` (the paper), ``clear-path``,
+            ``farthest``, ``round-robin`` or ``nearest`` (see kernels.select_part).
+        method: ``reactive`` (the paper's scheme) or ``planner`` (the planning baseline).
+        policy: the name of the policy preset these parameters came from (a label, see
+            pipeline.model.policies).
         log_arc: a state row is logged at least every ``log_arc`` of path.
         log_rel: a state row is logged before the chord loses this fraction of the arc.
         log_all: log every integration step (for tests of the safety property).
@@ -49,6 +64,9 @@ class Params:
     k1: float = 32.0
     k2: float = 4.0
     k3: float = 24.0
+    k3_anneal: float = 1.0
+    k3_clear: float = 1.0
+    k2_retry: float = 1.0
     goal_tol: float = 0.05
     mate_tol: float = 0.02
     progress_min: float = 0.25
@@ -63,6 +81,9 @@ class Params:
     max_steps: int = 2_000_000
     max_segment_steps: int = 200_000
     variant: str = "corrected"
+    next_part: str = "steepest"
+    method: str = "reactive"
+    policy: str = "corrected"
     log_arc: float = 2.0
     log_rel: float = 0.01
     log_all: bool = False
@@ -90,12 +111,29 @@ class Params:
                     raise InputError(f"params.{f.name}: expected true or false, got {v!r}")
         if self.variant not in VARIANTS:
             raise InputError(f"params.variant: must be one of {', '.join(VARIANTS)}, got {self.variant!r}")
+        if self.method not in METHODS:
+            raise InputError(f"params.method: must be one of {', '.join(METHODS)}, got {self.method!r}")
+        if self.next_part not in NEXT_PART_RULES:
+            raise InputError(f"params.next_part: must be one of {', '.join(NEXT_PART_RULES)}, got {self.next_part!r}")
+        if self.k2_retry < 1:
+            raise InputError(f"params.k2_retry: must be at least 1 (1 = off), got {self.k2_retry!r}")
+        if self.k3_clear < 1:
+            raise InputError(f"params.k3_clear: must be at least 1 (1 = off), got {self.k3_clear!r}")
+        if self.k3_anneal < 1:
+            raise InputError(f"params.k3_anneal: must be at least 1 (1 = off), got {self.k3_anneal!r}")
         if self.h_min >= self.h_max:
             raise InputError("params.h_min: must be smaller than params.h_max")
 
     @classmethod
     def from_mapping(cls, data: dict[str, Any], where: str = "params") -> Params:
-        """Build from a user mapping, naming unknown keys (typos) in the error."""
+        """Build from a user mapping, naming unknown keys (typos) in the error.
+
+        A ``policy`` key applies that policy's preset first; explicit keys win over it.
+        """
+        if "policy" in data:
+            from pipeline.model.policies import policy_overrides
+
+            data = {**policy_overrides(str(data["policy"])), **{k: v for k, v in data.items() if k != "policy"}}
         known = {f.name for f in fields(cls)}
         unknown = sorted(set(data) - known)
         if unknown:
@@ -105,7 +143,19 @@ class Params:
         return cls(**data)
 
     def replace(self, **changes: Any) -> Params:
-        return Params.from_mapping({**self.as_dict(), **changes})
+        """A copy with ``changes``; a new ``policy`` brings its preset, explicit changes win."""
+        base = self.as_dict()
+        if "policy" in changes:
+            from pipeline.model.policies import policy_overrides
+
+            base.update(policy_overrides(str(changes["policy"])))
+        base.update({k: v for k, v in changes.items() if k != "policy"})
+        base["policy"] = changes.get("policy", self.policy)
+        known = {f.name for f in fields(Params)}
+        unknown = sorted(set(base) - known)
+        if unknown:
+            raise InputError(f"params.{unknown[0]}: unknown parameter (known: {', '.join(sorted(known))})")
+        return Params(**base)
 
     def as_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)

@@ -135,7 +135,60 @@ def problem_study(path: Path, overrides: dict[str, Any] | None = None) -> Study:
                  {"problem": problem_to_mapping(problem, file_params)})
 
 
+def _int_list(v: Any, where: str) -> list[int]:
+    vals = v if isinstance(v, list) else [v]
+    if not vals or any(isinstance(x, bool) or not isinstance(x, int) or x < 1 for x in vals):
+        raise InputError(f"{where}: expected a positive integer or a list of them, got {v!r}")
+    return vals
+
+
+def generated_study(data: dict[str, Any], overrides: dict[str, Any] | None = None) -> Study:
+    """A study of random problems graded by part count and goal density (see generator)."""
+    from pipeline.model.generator import generate_problem
+
+    data = _mapping(data, "study", {"name", "description", "robot", "generate", "params"}, {"name", "generate"})
+    name = data["name"]
+    if not isinstance(name, str) or not name or "/" in name:
+        raise InputError("name: expected a non-empty string without '/'")
+    gen_keys = {"n_parts", "radius", "density", "instances", "seed", "fill", "margin"}
+    gen = _mapping(data["generate"], "generate", gen_keys,
+                   {"n_parts", "density", "instances", "seed"})
+    ns = _int_list(gen["n_parts"], "generate.n_parts")
+    dens = gen["density"] if isinstance(gen["density"], list) else [gen["density"]]
+    dens = [_number(d, "generate.density") for d in dens]
+    (count,) = _int_list(gen["instances"], "generate.instances")
+    seed = gen["seed"]
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise InputError(f"generate.seed: expected a non-negative integer, got {seed!r}")
+    rr = gen.get("radius", [2.5, 5.0])
+    radius = (_number(rr[0], "generate.radius[0]"), _number(rr[1], "generate.radius[1]")) \
+        if isinstance(rr, list) and len(rr) == 2 else None
+    if radius is None:
+        raise InputError("generate.radius: expected [min, max]")
+    fill = _number(gen.get("fill", 0.044), "generate.fill")
+    margin = _number(gen.get("margin", 1.0), "generate.margin")
+    robot = _mapping(data.get("robot", {"radius": 3.0}), "robot", {"radius"}, {"radius"})
+    rho_r = _number(robot["radius"], "robot.radius")
+    file_params = data.get("params", {}) or {}
+    if not isinstance(file_params, dict):
+        raise InputError("params: expected a mapping")
+    params = Params.from_mapping({**file_params, **(overrides or {})})
+    runs = []
+    for n in ns:
+        for d in dens:
+            label = f"n{n:02d}-d{d:.2f}"
+            for i in range(count):
+                # one seed per instance, stable when other cells are added to the grid
+                s = seed + 1000 * n + int(round(d * 100)) * 10_000 + i
+                prob = generate_problem(np.random.default_rng(s), n, radius, d, rho_r, fill, margin,
+                                        name=f"{name}-{label}")
+                runs.append(RunSpec(f"{label}-{i:02d}", name, label, i, s, prob, params))
+    return Study(name, str(data.get("description", "")), params, tuple(runs), data)
+
+
 def study_from_mapping(data: Any, overrides: dict[str, Any] | None = None) -> Study:
+    if isinstance(data, dict) and "generate" in data:
+        return generated_study(data, overrides)
     data = _mapping(data, "study", _STUDY_KEYS, {"name", "workspace", "robot", "radii", "goals", "starts"})
     name = data["name"]
     if not isinstance(name, str) or not name or "/" in name:

@@ -24,6 +24,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from pipeline.engine.simulate import CAUSES, MODES, REASONS, RunResult, trace_columns
+from pipeline.model.generator import goal_density
 from pipeline.model.study import RunSpec
 
 MODE_TYPE = pd.CategoricalDtype(list(MODES))
@@ -42,6 +43,7 @@ def run_row(spec: RunSpec, res: RunResult) -> dict:
         "config": spec.config,
         "seed": spec.seed,
         "log10_beta": spec.log10_beta,
+        "goal_density": goal_density(p.goals, p.radii),
         "n_parts": p.n_parts,
         "success": res.success,
         "termination": res.termination,

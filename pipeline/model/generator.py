@@ -1,0 +1,106 @@
+"""Random problems graded by the packing density of the goal assembly.
+
+Density is the fraction of the goal's enclosing disk covered by the parts,
+sum(rho_i^2) / R^2 with R the radius of the smallest disk about the goals' centroid that
+holds every goal disk: 1 is impossible, ~0.3 is loose, ~0.55 is about as tight as random
+sequential packing reaches. It grades difficulty independently of N, where the paper's beta
+grows with N.
+
+A generated study file looks like::
+
+    name: generated
+    robot: {radius: 3.0}
+    generate:
+      n_parts: [4, 8, 12]
+      radius: [2.5, 5.0]       # radii uniform in this range
+      density: [0.30, 0.45]
+      instances: 5             # per (n_parts, density)
+      seed: 7
+      fill: 0.044              # part area / workspace area (the paper's study: 0.044)
+    params: {k3: 24}
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy.optimize import brentq
+
+from pipeline.errors import InputError
+from pipeline.model.paper import random_configuration
+from pipeline.model.problem import Problem
+
+
+def goal_density(goals: np.ndarray, radii: np.ndarray) -> float:
+    """sum(rho^2) / R^2, R the radius of the disk about the centroid holding every goal disk."""
+    c = goals.mean(axis=0)
+    R = float((np.linalg.norm(goals - c, axis=1) + radii).max())
+    return float((radii**2).sum() / R**2)
+
+
+def packed_goals(rng: np.random.Generator, radii: np.ndarray, density: float, centre: np.ndarray,
+                 tries: int = 200) -> np.ndarray:
+    """Goal positions of exactly ``density``: random sequential packing in the disk of that
+    density (largest part first), then scaled about the centroid to hit the target.
+    """
+    if not 0 < density < 0.8:
+        raise InputError(f"density {density}: must be in (0, 0.8)")
+    Rc = math.sqrt((radii**2).sum() / density)
+    order = np.argsort(radii)[::-1]
+    for _ in range(tries):
+        pos = np.full((len(radii), 2), np.nan)
+        ok = True
+        for i in order:
+            for _ in range(2000):
+                a = rng.uniform(0, 2 * math.pi)
+                rad = (Rc - radii[i]) * math.sqrt(rng.uniform(0, 1))
+                p = centre + rad * np.array([math.cos(a), math.sin(a)])
+                placed = ~np.isnan(pos[:, 0])
+                if np.all(np.linalg.norm(pos[placed] - p, axis=1) > radii[placed] + radii[i] + 1e-6):
+                    pos[i] = p
+                    break
+            else:
+                ok = False
+                break
+        if ok:
+            break
+    else:
+        raise InputError(f"density {density}: could not pack {len(radii)} parts this tightly; try a lower density")
+    # scaling up about the centroid only widens the gaps: find the scale of the target density
+    c = pos.mean(axis=0)
+    if goal_density(pos, radii) > density:
+        s = brentq(lambda s: goal_density(c + s * (pos - c), radii) - density, 1.0, 100.0, xtol=1e-12)
+        pos = c + s * (pos - c)
+    return pos - pos.mean(axis=0) + centre
+
+
+def generate_problem(
+    rng: np.random.Generator,
+    n_parts: int,
+    radius_range: tuple[float, float] = (2.5, 5.0),
+    density: float = 0.4,
+    robot_radius: float = 3.0,
+    fill: float = 0.044,
+    margin: float = 1.0,
+    name: str = "generated",
+) -> Problem:
+    """A problem of ``n_parts`` parts: radii uniform in ``radius_range``, goals packed at
+    ``density`` in the middle of a square workspace whose size keeps the parts' area at
+    ``fill`` of it, starts uniform and non-overlapping, the robot in the upper-left corner.
+    """
+    if n_parts < 1:
+        raise InputError(f"n_parts: need at least 1, got {n_parts}")
+    lo, hi = radius_range
+    if not 0 < lo <= hi:
+        raise InputError(f"radius: need 0 < min <= max, got {radius_range}")
+    if not 0 < fill < 0.5:
+        raise InputError(f"fill: must be in (0, 0.5), got {fill}")
+    radii = rng.uniform(lo, hi, n_parts)
+    side = math.sqrt(math.pi * (radii**2).sum() / fill)
+    side = max(side, 2 * math.sqrt((radii**2).sum() / density) + 4 * robot_radius + 4 * margin)
+    box = np.array([0.0, side, 0.0, side])
+    r0 = np.array([robot_radius + margin, side - robot_radius - margin])
+    goals = packed_goals(rng, radii, density, np.array([side / 2, side / 2]))
+    starts = random_configuration(rng, radii, box, r0, robot_radius, margin)
+    return Problem(box, robot_radius, r0, radii, starts, goals, name=name)

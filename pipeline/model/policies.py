@@ -1,0 +1,53 @@
+"""Named policies: small, documented parameter presets that change one idea each.
+
+A policy is applied on top of a study's parameters (``--policy NAME`` on simulate, or
+``--grid policy=a,b,c`` on sweep) and recorded as ``params.policy`` in every run's row.
+Every reactive policy keeps the safety property: safety comes from the integrator's
+clearance-bounded steps, which no policy changes. ``planner`` is the sequential planning
+baseline (:mod:`pipeline.baseline`), run on the same instances for the same metrics.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+from pipeline.errors import InputError
+
+
+@dataclass(frozen=True)
+class Policy:
+    name: str
+    summary: str
+    overrides: dict[str, Any]
+
+
+POLICIES: dict[str, Policy] = {
+    p.name: p
+    for p in (
+        Policy("corrected", "The paper's scheme with the fixes of notes/paper.md (the default).", {}),
+        Policy("printed", "beta_m exactly as printed: robot factor (r-b_i).(b_m-b_i)-rho_ri^2, product over all i.",
+               {"variant": "printed"}),
+        Policy("bounded", "Rimon-Koditschek bounded form gamma/(gamma^k+beta)^(1/k) for phi, phi_m and psi_m.",
+               {"variant": "bounded"}),
+        Policy("clear-path", "Next-part: parts whose straight tow to the goal is clear first, steepest among them.",
+               {"next_part": "clear-path"}),
+        Policy("farthest", "Next-part: the unplaced part farthest from its goal.", {"next_part": "farthest"}),
+        Policy("round-robin", "Next-part: the unplaced parts in turn (a control for the steepest rule).",
+               {"next_part": "round-robin"}),
+        Policy("nearest", "Next-part: the unplaced part nearest to the robot.", {"next_part": "nearest"}),
+        Policy("annealed", "Move-part starts goal-greedy (2 k3) and halves k3 at each fixed point instead of "
+               "stopping.", {"k3_anneal": 2.0}),
+        Policy("clear-greedy", "Move-part doubles k3 for a part whose straight path to its goal is clear.",
+               {"k3_clear": 2.0}),
+        Policy("planner", "The sequential planning baseline (pipeline.baseline): one part at a time along "
+               "collision-free paths, ordered by a blocking graph, with buffer positions.", {"method": "planner"}),
+    )
+}
+
+
+def policy_overrides(name: str) -> dict[str, Any]:
+    """The parameter changes of a policy, with its name recorded as ``policy``."""
+    if name not in POLICIES:
+        raise InputError(f"policy {name!r}: unknown (known: {', '.join(POLICIES)})")
+    return {**POLICIES[name].overrides, "policy": name}
