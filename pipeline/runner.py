@@ -160,7 +160,7 @@ def prepare_directory(study: Study, out: Outputs, fresh: bool) -> None:
             raise InputError(f"{meta}: corrupt; use --fresh to start this study directory anew") from None
         if old.get("fingerprint") != fp:
             raise InputError(
-                f"{d}: holds results of a different study or parameters "
+                f"{d}: holds results of a different study, parameters or engine version "
                 f"(fingerprint {old.get('fingerprint')} != {fp}); use --out DIR for a new "
                 "directory, or --fresh to replace them"
             )

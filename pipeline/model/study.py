@@ -8,6 +8,7 @@ drawn at random) or a single problem file. Every run is reproducible from its ro
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 from dataclasses import dataclass
@@ -66,8 +67,9 @@ class Study:
         return f"Study({self.name!r}, {len(self.runs)} runs)"
 
     def fingerprint(self) -> str:
-        """Hash of everything that determines the results: used to refuse mixing outputs."""
-        blob = json.dumps(self.resolved(), sort_keys=True).encode()
+        """Hash of everything that determines the results (the study, its parameters and the
+        code that computes them): finished runs are reused only under the same fingerprint."""
+        blob = json.dumps({"study": self.resolved(), "code": code_fingerprint()}, sort_keys=True).encode()
         return hashlib.sha256(blob).hexdigest()[:16]
 
     def resolved(self) -> dict[str, Any]:
@@ -103,6 +105,18 @@ class Study:
                 raise InputError(f"--run {bad[0]}: no such run in study {self.name}")
             runs = [r for r in runs if r.run_id in run_ids]
         return Study(self.name, self.description, self.params, tuple(runs), self.spec)
+
+
+@functools.cache
+def code_fingerprint() -> str:
+    """Hash of the source of every module that computes results (engine, baseline, model)."""
+    root = Path(__file__).resolve().parents[1]
+    h = hashlib.sha256()
+    for sub in ("engine", "baseline", "model"):
+        for f in sorted((root / sub).glob("*.py")):
+            h.update(f.name.encode())
+            h.update(f.read_bytes())
+    return h.hexdigest()[:16]
 
 
 def builtin_studies() -> list[str]:
