@@ -1,0 +1,138 @@
+"""Statistics grouped by a parameter or a policy: the numbers behind sweeps and comparisons.
+
+Sweeps and policy comparisons write ordinary study tables in which every run carries all of
+its parameters (and ``point``, ``params.policy``), so one grouping function serves both.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from pipeline.analysis.summary import wilson_interval
+
+METRICS = ("npl", "rpl", "switches", "pi", "pi_budget")
+
+
+def by_group(runs: pd.DataFrame, keys: str | list[str], timings: pd.DataFrame | None = None) -> pd.DataFrame:
+    """Per group: runs, success rate with its 95 % Wilson interval, mean and std of each
+    metric over all runs, the same over assembled runs only, and compute time per run."""
+    keys = [keys] if isinstance(keys, str) else list(keys)
+    df = runs
+    if timings is not None and len(timings):
+        df = df.merge(timings, on="run_id", how="left")
+    rows = []
+    for key, g in df.groupby(keys, sort=False, observed=True):
+        key = key if isinstance(key, tuple) else (key,)
+        n, k = len(g), int(g["success"].sum())
+        lo, hi = wilson_interval(k, n)
+        row: dict[str, Any] = dict(zip(keys, key))
+        row.update({"runs": n, "assembled": k, "success_rate": k / n, "success_lo": lo, "success_hi": hi})
+        ok = g[g["success"]]
+        for m in METRICS:
+            row[f"{m}_mean"] = float(g[m].mean())
+            row[f"{m}_std"] = float(g[m].std(ddof=1)) if n > 1 else np.nan
+            row[f"{m}_ok_mean"] = float(ok[m].mean()) if len(ok) else np.nan
+        if "compute_s" in g:
+            row["compute_s_mean"] = float(g["compute_s"].mean())
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def versus(table: pd.DataFrame, key: str, reference: Any, metrics: tuple[str, ...] = ("switches", "rpl")) -> pd.DataFrame:
+    """Each group against the reference group: relative change of each metric's mean over
+    runs both assembled (paired by run where the tables allow it is left to the caller),
+    and whether the success rate is at least the reference's."""
+    ref = table[table[key] == reference]
+    if ref.empty:
+        raise ValueError(f"no group {reference!r} in column {key!r}")
+    ref = ref.iloc[0]
+    out = table[[key, "runs", "success_rate"]].copy()
+    out["success_at_least_reference"] = table["success_rate"] >= ref["success_rate"] - 1e-12
+    for m in metrics:
+        out[f"{m}_change"] = table[f"{m}_mean"] / ref[f"{m}_mean"] - 1.0
+    return out
+
+
+def winners(vs: pd.DataFrame, key: str, reference: Any, threshold: float = 0.2,
+            metrics: tuple[str, ...] = ("switches", "rpl")) -> list[str]:
+    """Plain sentences: which groups beat the reference by ``threshold`` or more in a metric
+    at an equal or higher success rate; computed, never written by hand."""
+    lines = []
+    for _, r in vs.iterrows():
+        if r[key] == reference:
+            continue
+        for m in metrics:
+            ch = r[f"{m}_change"]
+            if ch <= -threshold and r["success_at_least_reference"]:
+                lines.append(f"{r[key]} beats {reference} on {m} by {-ch:.0%} at a success rate of "
+                             f"{r['success_rate']:.0%} (reference {float(vs.loc[vs[key] == reference, 'success_rate'].iloc[0]):.0%}).")
+    if not lines:
+        best = {m: vs.loc[vs[key] != reference].sort_values(f"{m}_change").iloc[0] for m in metrics}
+        for m, r in best.items():
+            lines.append(f"No group beats {reference} on {m} by {threshold:.0%} at an equal or higher success rate; "
+                         f"the largest reduction is {r[key]}'s {-r[f'{m}_change']:.0%} at a success rate of "
+                         f"{r['success_rate']:.0%}.")
+    return lines
+
+
+def swept_parameters(runs: pd.DataFrame) -> list[str]:
+    """The parameters that take more than one value across the runs (what a sweep varied)."""
+    from dataclasses import fields
+
+    from pipeline.model.params import Params
+
+    names = [f.name for f in fields(Params)]
+    return [n for n in names if n in runs and runs[n].nunique(dropna=False) > 1]
+
+
+def sensitivity_figure(runs: pd.DataFrame, params: list[str] | None = None):
+    """One column per swept parameter: success rate and each metric's mean (± std) against
+    the parameter's value, averaged over the other parameters' values."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    params = params or swept_parameters(runs)
+    rows = ("success_rate", "npl", "rpl", "switches", "pi_budget")
+    fig, axes = plt.subplots(len(rows), max(1, len(params)), figsize=(3.2 * max(1, len(params)), 2.2 * len(rows)),
+                             squeeze=False, sharex="col")
+    for j, p in enumerate(params):
+        t = by_group(runs, p).sort_values(p)
+        x = t[p].astype(str) if t[p].dtype == object else t[p]
+        for i, m in enumerate(rows):
+            ax = axes[i, j]
+            if m == "success_rate":
+                ax.errorbar(x, t[m], yerr=[t[m] - t["success_lo"], t["success_hi"] - t[m]], fmt="o-", capsize=3)
+                ax.set_ylim(-0.05, 1.05)
+            else:
+                ax.errorbar(x, t[f"{m}_mean"], yerr=t[f"{m}_std"], fmt="o-", capsize=3)
+            if j == 0:
+                ax.set_ylabel(m.replace("_", " "))
+            if i == len(rows) - 1:
+                ax.set_xlabel(p)
+            ax.grid(alpha=0.3)
+    fig.tight_layout()
+    return fig
+
+
+def policy_figure(table: pd.DataFrame, key: str = "policy"):
+    """Bars per policy: success rate and the mean of each metric."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    cols = ("success_rate", "switches_mean", "rpl_mean", "npl_mean", "pi_budget_mean")
+    fig, axes = plt.subplots(1, len(cols), figsize=(3.0 * len(cols), 3.4))
+    labels = table[key].astype(str).tolist()
+    for ax, c in zip(axes, cols):
+        ax.bar(range(len(labels)), table[c], color="tab:blue")
+        ax.set_xticks(range(len(labels)), labels, rotation=60, ha="right", fontsize=8)
+        ax.set_title(c.replace("_mean", "").replace("_", " "))
+        ax.grid(axis="y", alpha=0.3)
+    fig.tight_layout()
+    return fig
