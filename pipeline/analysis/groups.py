@@ -41,7 +41,8 @@ def by_group(runs: pd.DataFrame, keys: str | list[str], timings: pd.DataFrame | 
     return pd.DataFrame(rows)
 
 
-def versus(table: pd.DataFrame, key: str, reference: Any, metrics: tuple[str, ...] = ("switches", "rpl")) -> pd.DataFrame:
+def versus(table: pd.DataFrame, key: str, reference: Any,
+           metrics: tuple[str, ...] = ("switches", "rpl")) -> pd.DataFrame:
     """Each group against the reference group: relative change of each metric's mean over
     runs both assembled (paired by run where the tables allow it is left to the caller),
     and whether the success rate is at least the reference's."""
@@ -61,6 +62,7 @@ def winners(vs: pd.DataFrame, key: str, reference: Any, threshold: float = 0.2,
     """Plain sentences: which groups beat the reference by ``threshold`` or more in a metric
     at an equal or higher success rate; computed, never written by hand."""
     lines = []
+    ref_rate = float(vs.loc[vs[key] == reference, "success_rate"].iloc[0])
     for _, r in vs.iterrows():
         if r[key] == reference:
             continue
@@ -68,7 +70,7 @@ def winners(vs: pd.DataFrame, key: str, reference: Any, threshold: float = 0.2,
             ch = r[f"{m}_change"]
             if ch <= -threshold and r["success_at_least_reference"]:
                 lines.append(f"{r[key]} beats {reference} on {m} by {-ch:.0%} at a success rate of "
-                             f"{r['success_rate']:.0%} (reference {float(vs.loc[vs[key] == reference, 'success_rate'].iloc[0]):.0%}).")
+                             f"{r['success_rate']:.0%} (reference {ref_rate:.0%}).")
     if not lines:
         best = {m: vs.loc[vs[key] != reference].sort_values(f"{m}_change").iloc[0] for m in metrics}
         for m, r in best.items():
