@@ -58,8 +58,8 @@ def simulate(
     study: Annotated[str, typer.Option("--study", "-s", help="Built-in study name (see `studies`) or a study file.")] = "paper",
     problem: Annotated[Path | None, typer.Option("--problem", "-p", help="Run one problem file (YAML/JSON) instead of a study.")] = None,
     sets: Annotated[list[str] | None, typer.Option("--set", help="Override a parameter, KEY=VALUE (repeatable), e.g. --set k3=32.")] = None,
-    out_dir: Annotated[Path | None, typer.Option("--out", "-o", help="Output directory [default: runs/<study>].")] = None,
-    jobs: Annotated[int | None, typer.Option("--jobs", "-j", min=1, help="Worker processes [default: all cores].")] = None,
+    out_dir: Annotated[Path | None, typer.Option("--out", "-o", help="Output directory \\[default: runs/<study>].")] = None,
+    jobs: Annotated[int | None, typer.Option("--jobs", "-j", min=1, help="Worker processes \\[default: all cores].")] = None,
     goals: Annotated[list[str] | None, typer.Option("--goal", "-g", help="Only these goals (repeatable).")] = None,
     run_ids: Annotated[list[str] | None, typer.Option("--run", help="Only these runs, e.g. --run a-07 (repeatable).")] = None,
     starts: Annotated[int | None, typer.Option("--starts", min=1, help="Only the first N starting configurations.")] = None,
@@ -120,7 +120,8 @@ def simulate(
         elif spawn or serve_web:
             server, live = recording_sink.start_viewer(web=serve_web, bind=bind, port=port, web_port=web_port)
             if serve_web:
-                err.print(f"web viewer: {recording_sink.web_viewer_url(live, web_port)}", highlight=False)
+                err.print(f"web viewer: {recording_sink.web_viewer_url(live, web_port)}", highlight=False,
+                          soft_wrap=True)
     outputs = Outputs(target, states=states, record=record, live=live)
     n_jobs = jobs or None
     executor = InlineExecutor() if len(st.runs) == 1 or n_jobs == 1 else LocalExecutor(n_jobs, warm_up)
@@ -164,7 +165,8 @@ def simulate(
         err.print(f"{result.reused} finished runs were reused and not streamed: add --fresh to simulate them "
                   "again, or open them with `disk-assembly view`", highlight=False)
     if server is not None and serve_web:
-        recording_sink.serve_until_interrupted(server, live, lambda m: err.print(m, highlight=False), web_port)
+        recording_sink.serve_until_interrupted(server, live, lambda m: err.print(m, highlight=False, soft_wrap=True),
+                                               web_port)
     if result.failed:
         raise typer.Exit(1)
 

@@ -34,6 +34,18 @@ def _ignore_sigint() -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
+def _interrupted(exc: BaseException) -> bool:
+    """Whether ``exc`` is a Ctrl-C in disguise: one landing inside a compiled kernel comes
+    out as a SystemError whose cause chain holds the KeyboardInterrupt."""
+    seen = set()
+    while exc is not None and id(exc) not in seen:
+        if isinstance(exc, KeyboardInterrupt):
+            return True
+        seen.add(id(exc))
+        exc = exc.__cause__ or exc.__context__
+    return False
+
+
 class InlineExecutor:
     """Runs in this process, one after another: for one run, tests and debugging."""
 
@@ -44,6 +56,8 @@ class InlineExecutor:
             except (KeyboardInterrupt, SystemExit):
                 raise
             except Exception as exc:  # noqa: BLE001 - reported per run by the runner
+                if _interrupted(exc):
+                    raise KeyboardInterrupt from exc
                 yield item, None, exc
 
 

@@ -1,0 +1,50 @@
+"""`disk-assembly view RUN --screenshot FILE.png` renders a recording headless, and not blank.
+
+Needs xvfb-run and a software renderer (Mesa llvmpipe); .ci/run installs them. Without them the
+test is skipped locally, and fails in CI (the CI variable is set), so CI cannot skip it silently.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+
+import numpy as np
+import pytest
+from PIL import Image
+from typer.testing import CliRunner
+
+from pipeline.cli import app
+
+runner = CliRunner()
+
+
+@pytest.fixture(scope="module")
+def xvfb():
+    if shutil.which("xvfb-run") is None:
+        if os.environ.get("CI"):
+            pytest.fail("xvfb-run is missing on CI: .ci/run must install xvfb xauth mesa-vulkan-drivers "
+                        "libgl1-mesa-dri libegl1 libvulkan1")
+        pytest.skip("xvfb-run is not installed (apt-get install xvfb xauth mesa-vulkan-drivers libgl1-mesa-dri "
+                    "libegl1 libvulkan1); CI runs this test")
+
+
+def test_headless_screenshot_is_not_blank(xvfb, tmp_path):
+    out = tmp_path / "smoke"
+    r = runner.invoke(app, ["simulate", "--study", "smoke", "--goal", "a", "--starts", "1", "--out", str(out), "-q"])
+    assert r.exit_code == 0, r.output
+    png = tmp_path / "shots" / "a-00.png"
+    r = runner.invoke(app, ["view", str(out / "a-00"), "--screenshot", str(png), "--size", "1280x720"])
+    assert r.exit_code == 0, r.output
+    assert [p.name for p in png.parent.iterdir()] == ["a-00.png"]  # no temporary file left
+    img = np.asarray(Image.open(png).convert("RGB"))
+    h, w, _ = img.shape
+    assert w >= 1280 and h >= 720
+    background = np.median(img.reshape(-1, 3), axis=0)
+    differs = np.abs(img.astype(int) - background).sum(axis=2) > 30
+    assert differs.mean() > 0.05, "the screenshot is (nearly) one colour"
+    assert len(np.unique(img.reshape(-1, 3), axis=0)) > 200
+    # the workspace (left) shows the parts: green (assembled) or the mode colours, not only the background
+    left = img[h // 10 : 9 * h // 10, : w // 2]
+    green = (left[..., 1] > 150) & (left[..., 0] < 120) & (left[..., 2] < 140)
+    assert green.sum() > 500, "no assembled (green) parts in the workspace view"
