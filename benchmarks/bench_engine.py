@@ -62,14 +62,15 @@ def main() -> None:
     print(f"single core: {sps['steps_per_s'] / 1e6:.2f} M steps/s ({sps['ns_per_step']:.0f} ns/step, "
           f"{sps['evals_per_step']:.2f} potential evaluations/step) over {sps['runs']} runs, "
           f"{sps['steps']} steps in {sps['seconds']:.2f} s")
-    cli_wall(["--no-states"], repeats=1)  # make sure the cache is warm
-    warm_tables = cli_wall([])
-    warm_bare = cli_wall(["--no-states"])
-    one_job = cli_wall(["--no-states", "--jobs", "1"], repeats=1)
+    bare = ["--no-states", "--no-record"]
+    cli_wall(bare, repeats=1)  # make sure the cache is warm
+    warm_tables = cli_wall(["--no-record"])
+    warm_bare = cli_wall(bare)
+    one_job = cli_wall([*bare, "--jobs", "1"], repeats=1)
     with tempfile.TemporaryDirectory() as cache:
-        cold = cli_wall(["--no-states"], env={"NUMBA_CACHE_DIR": cache}, repeats=1)
-    print(f"paper study (150 runs), 2 cores, warm cache: {warm_bare:.2f} s without states, "
-          f"{warm_tables:.2f} s with the states tables; 1 core: {one_job:.2f} s")
+        cold = cli_wall(bare, env={"NUMBA_CACHE_DIR": cache}, repeats=1)
+    print(f"paper study (150 runs), 2 cores, warm cache: {warm_bare:.2f} s without tables, "
+          f"{warm_tables:.2f} s with all tables (no recordings); 1 core: {one_job:.2f} s")
     print(f"cold start (empty numba cache, compile included): {cold:.2f} s")
     ok1 = sps["steps_per_s"] >= 2e6
     ok2 = warm_tables < 10
@@ -86,14 +87,14 @@ def main() -> None:
         f"| >= 2 M {'(met)' if ok1 else '(NOT met)'} |",
         f"| potential-gradient evaluations per step | {sps['evals_per_step']:.2f} | |",
         f"| steps in the 150-run study | {sps['steps']:,} | |",
-        f"| `paper` study wall time, 2 cores, warm cache, with states tables | {warm_tables:.2f} s "
+        f"| `paper` study wall time, 2 cores, warm cache, all tables (`--no-record`) | {warm_tables:.2f} s "
         f"| < 10 s {'(met)' if ok2 else '(NOT met)'} |",
-        f"| same, `--no-states` | {warm_bare:.2f} s | |",
-        f"| same, `--no-states --jobs 1` | {one_job:.2f} s | |",
+        f"| same, no tables at all (`--no-states --no-record`) | {warm_bare:.2f} s | |",
+        f"| same, one core (`--jobs 1`) | {one_job:.2f} s | |",
         f"| cold start (empty numba cache: compile + study) | {cold:.2f} s | reported |",
         "",
         "Wall times are whole `disk-assembly simulate` processes (interpreter start, imports and",
-        "loading the compiled kernels included), best of 3.",
+        "loading the compiled kernels included), best of 3. Recordings cost extra: see logging.md.",
     ]
     (HERE / "engine.md").write_text("\n".join(lines) + "\n")
     print(f"written {HERE / 'engine.md'}")

@@ -86,6 +86,11 @@ def simulate(
     web_port: Annotated[int, typer.Option(
         "--web-port", min=1, max=65535, help="HTTP port of the --serve-web viewer.",
         rich_help_panel="Live viewer")] = 9090,
+    policy: Annotated[str | None, typer.Option("--policy", help="A named policy (see `policies`), applied before --set.")] = None,
+    executor: Annotated[str, typer.Option("--executor", "-e", help="local (process pool) or dask.", rich_help_panel="Executor")] = "local",
+    scheduler: Annotated[str | None, typer.Option("--scheduler", help="Dask scheduler address, e.g. tcp://HOST:8786 \\[default: start a local cluster].", rich_help_panel="Executor")] = None,
+    shared_dir: Annotated[bool, typer.Option("--shared-dir", help="Dask workers can write to --out themselves (a shared file system); otherwise they return their files to this process.", rich_help_panel="Executor")] = False,
+    retries: Annotated[int, typer.Option("--retries", min=0, help="Times a run is retried when it fails or its worker dies.", rich_help_panel="Executor")] = 3,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar or summary.")] = False,
 ) -> None:
     """Simulate a study (default: the paper's) and write its tables under [bold]runs/<study>/[/bold].
@@ -98,11 +103,14 @@ def simulate(
     runs reused from an earlier call are not simulated again, so they are not sent (use --fresh,
     or `disk-assembly view`). Servers listen on 127.0.0.1 unless --bind says otherwise.
     """
-    from pipeline.executors import InlineExecutor, LocalExecutor
+    from pipeline.executors import make_executor
     from pipeline.model.study import load_study, problem_study
-    from pipeline.runner import Outputs, run_study, warm_up
+    from pipeline.progress import run_with_progress
+    from pipeline.runner import Outputs
 
     overrides = _overrides(sets)
+    if policy is not None:
+        overrides = {"policy": policy, **overrides}
     st = problem_study(problem, overrides) if problem else load_study(study, overrides)
     st = st.select(run_ids=run_ids, goals=goals, max_starts=starts)
     if not st.runs:
@@ -122,42 +130,10 @@ def simulate(
             if serve_web:
                 err.print(f"web viewer: {recording_sink.web_viewer_url(live, web_port)}", highlight=False,
                           soft_wrap=True)
-    outputs = Outputs(target, states=states, record=record, live=live)
-    n_jobs = jobs or None
-    executor = InlineExecutor() if len(st.runs) == 1 or n_jobs == 1 else LocalExecutor(n_jobs, warm_up)
-    if isinstance(executor, InlineExecutor):
-        warm_up()
-
-    from rich.progress import (
-        BarColumn,
-        MofNCompleteColumn,
-        Progress,
-        TextColumn,
-        TimeElapsedColumn,
-        TimeRemainingColumn,
-    )
-
-    counts = {"not assembled": 0}
-    with Progress(
-        TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
-        TextColumn("{task.fields[status]}"), TimeElapsedColumn(), TextColumn("eta"), TimeRemainingColumn(),
-        console=err, transient=True, disable=quiet,
-    ) as progress:
-        task = progress.add_task(f"simulate {st.name}", total=len(st.runs), status="")
-
-        def on_progress(run_id: str, row: dict | None, reused: bool) -> None:
-            if row is None or not row["success"]:
-                counts["not assembled"] += 1
-            progress.update(task, advance=1, status=f"not assembled: {counts['not assembled']}")
-
-        try:
-            result = run_study(st, outputs, executor, fresh=fresh, on_progress=on_progress)
-        except KeyboardInterrupt:
-            progress.stop()
-            err.print(f"interrupted: finished runs are kept in {target}; run the same command again to resume")
-            raise typer.Exit(130) from None
-    for run_id, why in result.failed:
-        err.print(f"[red]run {run_id} failed:[/] {escape(why)}", highlight=False)
+    ex = make_executor(executor, scheduler, jobs, len(st.runs), retries)
+    outputs = Outputs(target, states=states, record=record, live=live,
+                      shared=executor != "dask" or scheduler is None or shared_dir)
+    result = run_with_progress(st, outputs, ex, fresh=fresh, quiet=quiet, err=err)
     if not quiet:
         _print_summary(result.runs, title=f"{st.name}: {len(result.runs)} runs "
                        f"({result.computed} simulated, {result.reused} reused) -> {target}")
@@ -188,6 +164,15 @@ def _print_summary(runs: Any, title: str) -> None:
     out.print(table)
     terms = runs["termination"].value_counts()
     out.print("terminations: " + ", ".join(f"{k} {v}" for k, v in terms.items()), highlight=False)
+
+
+@app.command()
+def policies() -> None:
+    """List the named policies (`simulate --policy NAME`, `sweep --grid policy=A,B`)."""
+    from pipeline.model.policies import POLICIES
+
+    for p in POLICIES.values():
+        out.print(f"[bold]{p.name}[/]: {escape(p.summary)}", highlight=False)
 
 
 @app.command()
