@@ -84,7 +84,7 @@ class RunResult:
         """A sentence a person can read."""
         what = {
             "assembled": "assembled: every part is within the goal tolerance",
-            "fixed_point": "stopped at a fixed point: every part is tabu (goal not reached)",
+            "fixed_point": "stopped at a fixed point: no part can make progress (goal not reached)",
             "switch_budget": "stopped: the switch budget is spent",
             "step_budget": "stopped: the integration-step budget is spent",
         }[self.termination]

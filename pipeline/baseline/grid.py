@@ -1,0 +1,168 @@
+"""The configuration-space occupancy grid, shortest paths on it, and shortcut smoothing.
+
+Nodes sit at ``box[0] + i * resolution`` (and likewise in y). A node is free for a body
+(the robot, or the robot-part pair) if every disk of the body, placed there, keeps a gap of
+at least ``margin`` to the walls and to every obstacle disk. The margin is the clearance
+``eps`` plus the most a straight edge between two free nodes can sag towards an obstacle
+(``L^2 / 4R`` for an edge of length ``L`` and a combined radius ``R``), so every grid edge
+is collision-free exactly, not just at its ends. Off-grid points (the robot's position, a
+contact point, a goal) join the graph through edges checked exactly: the start through a
+virtual source node, the ends by adding the last leg to the distance of a nearby node.
+Shortest paths are SciPy's Dijkstra on the 8-connected graph; the result is then shortcut
+with exact segment tests so the path length is not grid-inflated.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.sparse import csr_matrix
+from scipy.sparse.csgraph import dijkstra
+
+from pipeline.baseline.geometry import Body
+
+Visible = Callable[[np.ndarray, np.ndarray], np.ndarray]  # exact test of segments a->b, (M, 2) each
+_NEIGHBOURS = ((0, 1), (1, 0), (1, 1), (1, -1), (0, -1), (-1, 0), (-1, -1), (-1, 1))  # (dy, dx)
+
+
+@dataclass
+class Search:
+    """One Dijkstra from the virtual source (index ``n``): distances and predecessors."""
+
+    dist: np.ndarray
+    pred: np.ndarray
+    source: int
+
+
+class Grid:
+    """An occupancy grid over the box; counts the nodes its searches settle (``evaluations``)."""
+
+    def __init__(self, box: np.ndarray, resolution: float) -> None:
+        self.box = np.asarray(box, dtype=np.float64)
+        self.res = float(resolution)
+        self.nx = int(np.floor((self.box[1] - self.box[0]) / self.res + 1e-9)) + 1
+        self.ny = int(np.floor((self.box[3] - self.box[2]) / self.res + 1e-9)) + 1
+        self.n = self.nx * self.ny
+        self.xs = self.box[0] + self.res * np.arange(self.nx)
+        self.ys = self.box[2] + self.res * np.arange(self.ny)
+        gx, gy = np.meshgrid(self.xs, self.ys)
+        self.nodes = np.column_stack([gx.ravel(), gy.ravel()])
+        # both directions of every edge, sorted by the node they leave: a CSR layout that
+        # survives dropping blocked edges, so a graph is built without sorting
+        idx = np.arange(self.n).reshape(self.ny, self.nx)
+        pad = np.full((self.ny + 2, self.nx + 2), -1)
+        pad[1:-1, 1:-1] = idx
+        to = np.stack([pad[1 + dy: self.ny + 1 + dy, 1 + dx: self.nx + 1 + dx].ravel() for dy, dx in _NEIGHBOURS], 1)
+        w = np.broadcast_to(self.res * np.hypot(*np.array(_NEIGHBOURS).T), to.shape)
+        has = to >= 0
+        self._i = np.broadcast_to(np.arange(self.n)[:, None], to.shape)[has]
+        self._j = to[has]
+        self._w = w[has]
+        self.evaluations = 0
+
+    def free(self, body: Body, centres: np.ndarray, radii: np.ndarray, eps: float) -> np.ndarray:
+        """Nodes where ``body`` keeps a gap above the sag-corrected margin to everything."""
+        rmin = float(body.radii.min() + (radii.min() if radii.size else body.radii.min()))
+        margin = eps + (2 * self.res**2) / (4 * rmin)
+        ok = np.ones((self.ny, self.nx), dtype=bool)
+        for off, rad in zip(body.offsets, body.radii):
+            inset = rad + margin
+            x, y = self.xs + off[0], self.ys + off[1]
+            ok &= (((y > self.box[2] + inset) & (y < self.box[3] - inset))[:, None]
+                   & ((x > self.box[0] + inset) & (x < self.box[1] - inset))[None, :])
+            for c, rc in zip(centres, radii):
+                reach = rad + rc + margin
+                cx, cy = c[0] - off[0], c[1] - off[1]  # the obstacle in node coordinates
+                i0, i1 = self._span(cx - reach, cx + reach, self.box[0], self.nx)
+                j0, j1 = self._span(cy - reach, cy + reach, self.box[2], self.ny)
+                if i0 < i1 and j0 < j1:
+                    ok[j0:j1, i0:i1] &= ((self.xs[i0:i1] - cx) ** 2)[None, :] + ((self.ys[j0:j1] - cy) ** 2)[:, None] \
+                        > reach**2
+        return ok.ravel()
+
+    def _span(self, lo: float, hi: float, origin: float, count: int) -> tuple[int, int]:
+        return max(int(np.floor((lo - origin) / self.res)), 0), min(int(np.ceil((hi - origin) / self.res)) + 1, count)
+
+    def near(self, p: np.ndarray, radius: float) -> np.ndarray:
+        """Indices of the nodes within ``radius`` of ``p``."""
+        i0, i1 = self._span(p[0] - radius, p[0] + radius, self.box[0], self.nx)
+        j0, j1 = self._span(p[1] - radius, p[1] + radius, self.box[2], self.ny)
+        idx = (np.arange(j0, j1)[:, None] * self.nx + np.arange(i0, i1)[None, :]).ravel()
+        return idx[np.linalg.norm(self.nodes[idx] - p, axis=1) <= radius]
+
+    def connect(self, p: np.ndarray, free: np.ndarray, visible: Visible,
+                radius: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Free nodes near ``p`` joined to it by an exactly clear segment, and their distances."""
+        idx = self.near(p, radius if radius is not None else 3.0 * self.res)
+        idx = idx[free[idx]]
+        if idx.size:
+            idx = idx[visible(np.broadcast_to(p, (idx.size, 2)), self.nodes[idx])]
+        # a zero-length edge would read as "no edge" in a sparse matrix
+        return idx, np.maximum(np.linalg.norm(self.nodes[idx] - p, axis=1), 1e-12)
+
+    def search(self, free: np.ndarray, sources: tuple[np.ndarray, np.ndarray], limit: float = np.inf) -> Search:
+        """Dijkstra over the free nodes from a virtual source joined to ``sources``."""
+        keep = free[self._i] & free[self._j]
+        counts = np.bincount(self._i[keep], minlength=self.n + 1)
+        counts[self.n] = sources[0].size
+        indptr = np.zeros(self.n + 2, dtype=np.int64)
+        np.cumsum(counts, out=indptr[1:])
+        g = csr_matrix((np.concatenate([self._w[keep], sources[1]]), np.concatenate([self._j[keep], sources[0]]),
+                        indptr), shape=(self.n + 1, self.n + 1))
+        dist, pred = dijkstra(g, directed=True, indices=self.n, return_predecessors=True, limit=limit)
+        self.evaluations += int(np.isfinite(dist).sum())
+        return Search(dist, pred, self.n)
+
+    def reach(self, search: Search, points: np.ndarray, free: np.ndarray, visible: Visible,
+              radius: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Distance from the source to each off-grid point (M, 2) through a nearby reached
+        node and an exactly clear last leg, and that node (inf and -1 where none).
+        """
+        radius = radius if radius is not None else 3.0 * self.res
+        near = [self.near(p, radius) for p in points]
+        owner = np.repeat(np.arange(len(points)), [len(x) for x in near])
+        idx = np.concatenate(near) if near else np.empty(0, dtype=int)
+        dist = search.dist[idx] if idx.size else np.empty(0)
+        sel = free[idx] & np.isfinite(dist)
+        owner, idx, dist = owner[sel], idx[sel], dist[sel]
+        if idx.size:
+            sel = visible(self.nodes[idx], points[owner])
+            owner, idx = owner[sel], idx[sel]
+            dist = dist[sel] + np.linalg.norm(self.nodes[idx] - points[owner], axis=1)
+        best = np.full(len(points), np.inf)
+        node = np.full(len(points), -1)
+        if idx.size:
+            order = np.lexsort((dist, owner))
+            first = order[np.r_[True, owner[order][1:] != owner[order][:-1]]]
+            best[owner[first]] = dist[first]
+            node[owner[first]] = idx[first]
+        return best, node
+
+    def path(self, search: Search, end: int) -> np.ndarray:
+        """Grid nodes from the source's first node to ``end``."""
+        out = []
+        k = end
+        while k >= 0 and k != search.source:
+            out.append(k)
+            k = int(search.pred[k])
+        return self.nodes[out[::-1]]
+
+
+def shortcut(points: np.ndarray, visible: Visible) -> np.ndarray | None:
+    """Greedy any-angle smoothing: from each kept vertex jump to the farthest visible one.
+
+    Every kept segment has passed ``visible`` (the exact test), so the result is safe even
+    where the input came from the grid. None if some consecutive pair is not visible.
+    """
+    keep = [0]
+    i, last = 0, len(points) - 1
+    while i < last:
+        cand = np.arange(i + 1, last + 1)
+        ok = visible(np.broadcast_to(points[i], (cand.size, 2)), points[cand])
+        if not ok.any():
+            return None
+        i = int(cand[np.flatnonzero(ok)[-1]])
+        keep.append(i)
+    return points[keep]

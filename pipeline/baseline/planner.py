@@ -1,0 +1,603 @@
+"""The planning baseline of issue 6: one part at a time, along collision-free paths.
+
+For each move the robot travels to a contact point on the part (around every other body),
+then tows it, robot and part translating rigidly as one two-disk body, to its goal (or to a
+buffer position). Both motions are shortest paths on a configuration-space grid, shortcut
+and verified exactly (:mod:`pipeline.baseline.grid`, :mod:`pipeline.baseline.geometry`).
+
+Order: a dependency graph over the parts not yet at their goals, with an edge u -> v (u
+moves first) when u's current disk covers v's goal (hard), when u's current disk lies on
+v's straight corridor, or when v's corridor crosses u's goal (placing u first would wall v
+off). Parts are tried in topological order, cycles broken at the part with the fewest
+incoming edges; the first part with a plan moves. A plan is refused if it would shut the
+robot in (placing a part can close the pocket the robot stands in).
+
+When no part can reach its goal, a part that blocks one of them (covers its goal, stands
+near it or on its corridor; or the part itself, to re-grasp it from an open spot when no
+contact direction fits both where it is and at its goal) is moved to a buffer position
+clear of the goals and corridors, but only if the blocked part then has a plan: the
+buffer move and the placement are made together (or, failing any such pair, two buffer
+moves and the placement), so every buffer move leads to a placement and the planner
+cannot oscillate. If nothing helps, or the move budget (``4 N``) or the time limit is
+spent, the planner gives up honestly: ``fixed_point``, the parts left where they are.
+Runs are deterministic unless the time limit cuts them short.
+
+The result is a :class:`~pipeline.engine.simulate.RunResult` like the reactive engine's,
+so tables, recordings and analysis treat both alike. Its trace samples every path at most
+every ``ROW_SPACING`` (and at every corner); ``potential`` is the remaining assembly error
+``|b - d|``; ``t`` is the robot's cumulative path length; ``evaluations`` counts the grid
+nodes settled by all shortest-path searches (the planner's cost, as potential evaluations
+are the engine's).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from pipeline.baseline.geometry import Body, point_segment_distance, polyline_length, wall_gaps
+from pipeline.baseline.grid import Grid, Search, Visible, shortcut
+from pipeline.engine import kernels as K
+from pipeline.engine.simulate import REASONS, RunResult
+from pipeline.model.params import Params
+from pipeline.model.problem import Problem
+
+ROW_SPACING = 0.25  # largest distance between logged rows along a path
+MOVES_PER_PART = 4  # the move budget is MOVES_PER_PART * N
+BUFFERS_PER_PART = 2  # a part goes to a buffer at most this often
+BLOCKERS_PER_PART = 4  # blockers tried per stuck part
+BUFFER_ANGLES = 12  # contact directions searched for a buffer position
+
+
+class _OutOfTime(Exception):
+    pass
+
+
+@dataclass
+class _Field:
+    """The robot's shortest-path field from where it stands, with the parts as obstacles."""
+
+    P: np.ndarray
+    r: np.ndarray
+    free: np.ndarray
+    search: Search
+    reach: dict[int, bool] = field(default_factory=dict)  # part -> robot reaches its ring
+    tows: dict[int, list] = field(default_factory=dict)  # part -> tow fields (buffer search)
+
+
+@dataclass
+class Move:
+    """One planned move: robot travel to the contact point, then the tow."""
+
+    part: int
+    travel: np.ndarray  # robot positions, from where it is to the contact point
+    tow: np.ndarray  # part centres, from where the part is to its destination (exact)
+    offset: np.ndarray  # robot - part while towing
+    buffer: bool = False
+    after: _Field | None = field(default=None, repr=False)  # the robot's field once done
+
+
+class _Planner:
+    """The planner's state between moves: the grid, the contact directions, the deadline."""
+
+    def __init__(self, problem: Problem, params: Params, resolution: float, n_angles: int, deadline: float):
+        self.pb = problem
+        self.n = problem.n_parts
+        self.R = np.asarray(problem.radii)
+        self.rr = problem.robot_radius
+        self.box = np.asarray(problem.box)
+        self.G = np.asarray(problem.goals)
+        # attach at half the mating tolerance (the engine mates below mate_tol); keep the same
+        # gap as the smallest clearance of any planned motion
+        self.gap = 0.5 * params.mate_tol
+        self.eps = self.gap
+        self.grid = Grid(self.box, resolution)
+        self.robot = Body([[0.0, 0.0]], [self.rr])
+        a = 2 * np.pi * np.arange(n_angles) / n_angles
+        self.units = np.column_stack([np.cos(a), np.sin(a)])
+        self.deadline = deadline
+        self.buffered = np.zeros(self.n, dtype=int)
+
+    # ------------------------------------------------------------------ helpers
+
+    def _tick(self) -> None:
+        if time.perf_counter() > self.deadline:
+            raise _OutOfTime
+
+    def _others(self, P: np.ndarray, m: int) -> tuple[np.ndarray, np.ndarray]:
+        keep = np.arange(self.n) != m
+        return P[keep], self.R[keep]
+
+    def remaining(self, P: np.ndarray) -> list[int]:
+        """The parts not yet exactly at their goals (placements are exact)."""
+        return [int(i) for i in np.flatnonzero(~np.all(P == self.G, axis=1))]
+
+    # ------------------------------------------------------------------ robot travel
+
+    def robot_field(self, P: np.ndarray, r: np.ndarray) -> _Field:
+        free = self.grid.free(self.robot, P, self.R, self.eps)
+        src = self.grid.connect(r, free, self._robot_vis(P))
+        return _Field(P.copy(), r.copy(), free, self.grid.search(free, src))
+
+    def _robot_vis(self, P: np.ndarray) -> Visible:
+        return lambda a, b: self.robot.clear(a, b, P, self.R, self.box, self.eps)
+
+    def _travel(self, f: _Field, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Estimated travel to each point (M, 2): exact where in sight (node -1), else the
+        grid distance to a nearby node plus the last leg (inf where unreachable).
+        """
+        vis = self._robot_vis(f.P)
+        cost = np.full(len(q), np.inf)
+        node = np.full(len(q), -1)
+        direct = vis(np.broadcast_to(f.r, q.shape), q)
+        cost[direct] = np.linalg.norm(q[direct] - f.r, axis=1)
+        rest = np.flatnonzero(~direct)
+        if rest.size:
+            cost[rest], node[rest] = self.grid.reach(f.search, q[rest], f.free, vis)
+        return cost, node
+
+    def _travel_path(self, f: _Field, q: np.ndarray, node: int) -> np.ndarray | None:
+        if node < 0:
+            return np.array([f.r, q])
+        return shortcut(np.vstack([f.r, self.grid.path(f.search, node), q]), self._robot_vis(f.P))
+
+    # ------------------------------------------------------------------ one move
+
+    def _contacts(self, P: np.ndarray, m: int, f: _Field, units: np.ndarray,
+                  dest: np.ndarray | None) -> list[tuple[float, np.ndarray, int]]:
+        """Contact offsets the robot can reach (and, with ``dest``, that still fit there):
+        (estimated travel, offset, travel node), one per direction in ``units``.
+        """
+        C, RC = self._others(P, m)
+        offs = (self.rr + self.R[m] + self.gap) * units
+        ok = self.robot.gaps(P[m] + offs, C, RC, self.box) > self.eps
+        if dest is not None:
+            ok &= self.robot.gaps(dest + offs, C, RC, self.box) > self.eps
+        offs = offs[ok]
+        travel, node = self._travel(f, P[m] + offs)
+        return [(float(t), o, int(nd)) for t, o, nd in zip(travel, offs, node) if math.isfinite(t)]
+
+    def plan_move(self, P: np.ndarray, m: int, f: _Field, dest: np.ndarray | None = None) -> Move | None:
+        """The shortest move of part m to ``dest`` (its goal) over the contact angles, or None.
+
+        Branch and bound over the contact directions: each is bounded below by its travel
+        plus the straight tow (if that is clear for the pair) or the part's own shortest
+        path with no robot attached (one search shared by all directions; the pair's free
+        space is a subset of it), and searched on the grid only while it can still win.
+        """
+        dest = self.G[m] if dest is None else dest
+        C, RC = self._others(P, m)
+        part = Body([[0.0, 0.0]], [self.R[m]])
+        if part.gap(dest, C, RC, self.box) <= 0:
+            return None  # the destination is occupied
+        units = self.units
+        d = dest - P[m]
+        straight = float(np.linalg.norm(d))
+        if straight > 0:
+            units = np.vstack([-d / straight, d / straight, units])  # pushing from behind, pulling ahead
+        cands = self._contacts(P, m, f, units, dest)
+        if not cands:
+            return None
+        part_clear = bool(part.clear(P[m], dest, C, RC, self.box, self.eps)[0])
+        if part_clear:
+            offs = np.array([o for _, o, _ in cands])
+            line = self.robot.clear(P[m] + offs, dest + offs, C, RC, self.box, self.eps)
+            bound = straight
+        else:
+            line = np.zeros(len(cands), dtype=bool)
+            bound = self._part_bound(P, m, dest)
+        lbs = [t + (straight if ln else bound) for (t, _, _), ln in zip(cands, line)]
+        tows: dict[int, tuple[float, np.ndarray | None]] = {}  # k -> (limit searched, tow)
+        refused: set[int] = set()
+        while True:
+            best: tuple[float, int] | None = None
+            for k in np.argsort(lbs, kind="stable"):
+                self._tick()
+                travel = cands[k][0]
+                if not math.isfinite(lbs[k]) or (best is not None and best[0] <= lbs[k]):
+                    break
+                if k in refused:
+                    continue
+                limit = np.inf if best is None else (best[0] - travel) * 1.1
+                if k not in tows or (tows[k][1] is None and tows[k][0] < limit):
+                    tow = np.array([P[m], dest]) if line[k] else self._tow(P, m, cands[k][1], dest, limit)
+                    tows[k] = (limit, tow)
+                tow = tows[k][1]
+                if tow is not None and (best is None or travel + polyline_length(tow) < best[0]):
+                    best = (travel + polyline_length(tow), int(k))
+            if best is None:
+                return None
+            # only the winner is checked for shutting the robot in (a search of its own)
+            _, o, node = cands[best[1]]
+            after = self._escape(P, m, dest, o, f)
+            if after is not None:
+                break
+            refused.add(best[1])
+        tow = tows[best[1]][1]
+        travel_path = self._travel_path(f, P[m] + o, node)
+        if travel_path is None or tow is None:
+            return None
+        return Move(m, travel_path, tow, o, after=after)
+
+    def _part_bound(self, P: np.ndarray, m: int, dest: np.ndarray) -> float:
+        """A lower estimate of any tow of part m to ``dest``: its own grid distance, the
+        8-connected grid's worst inflation (about 8 %) taken off; inf if it cannot get there.
+        """
+        C, RC = self._others(P, m)
+        part = Body([[0.0, 0.0]], [self.R[m]])
+
+        def vis(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+            return part.clear(a, b, C, RC, self.box, self.eps)
+
+        free = self.grid.free(part, C, RC, self.eps)
+        src = self.grid.connect(P[m], free, vis)
+        if not src[0].size:
+            return math.inf
+        dist, _ = self.grid.reach(self.grid.search(free, src), dest[None], free, vis)
+        return float(dist[0]) / 1.09
+
+    def _tow(self, P: np.ndarray, m: int, o: np.ndarray, dest: np.ndarray, limit: float) -> np.ndarray | None:
+        """The pair's shortest tow of part m (robot at offset ``o``) to ``dest`` on the grid, or None."""
+        C, RC = self._others(P, m)
+        pair = Body([[0.0, 0.0], o], [self.R[m], self.rr])
+
+        def vis(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+            return pair.clear(a, b, C, RC, self.box, self.eps)
+
+        free = self.grid.free(pair, C, RC, self.eps)
+        src = self.grid.connect(P[m], free, vis)
+        if not src[0].size:
+            return None
+        s = self.grid.search(free, src, limit)
+        dist, node = self.grid.reach(s, dest[None], free, vis)
+        if not math.isfinite(dist[0]):
+            return None
+        return shortcut(np.vstack([P[m], self.grid.path(s, int(node[0])), dest]), vis)
+
+    def _reachable(self, f: _Field, i: int) -> bool:
+        """Whether the robot's field reaches the grid ring around part i (cheap, approximate)."""
+        if i not in f.reach:
+            idx = self.grid.near(f.P[i], self.rr + self.R[i] + 2 * self.grid.res)
+            f.reach[i] = bool(np.isfinite(f.search.dist[idx]).any())
+        return f.reach[i]
+
+    def _escape(self, P: np.ndarray, m: int, dest: np.ndarray, o: np.ndarray, f: _Field) -> _Field | None:
+        """The robot's field after the move, or None if the move would shut the robot in.
+
+        Placing a part can close the pocket the robot towed it from (or wedge the robot
+        between the part and a wall off the grid): refuse moves after which some part still
+        to be moved, reachable before, is no longer reachable.
+        """
+        P2 = P.copy()
+        P2[m] = dest
+        need = [i for i in self.remaining(P2) if i != m and self._reachable(f, i)]
+        f2 = self.robot_field(P2, dest + o)
+        return f2 if all(self._reachable(f2, i) for i in need) else None
+
+    # ------------------------------------------------------------------ order
+
+    def order(self, P: np.ndarray, r: np.ndarray, rem: list[int]) -> list[int]:
+        """Topological order of the dependency graph over ``rem`` (see the module docstring)."""
+        idx = np.asarray(rem)
+        Pr, Gr, Rr = P[idx], self.G[idx], self.R[idx]
+        rad = Rr[:, None] + Rr[None, :]  # [a, b]: rho_u + rho_v
+        # w[a, b]: weight of "rem[a] moves before rem[b]"
+        w = 3.0 * (np.linalg.norm(Pr[:, None] - Gr[None], axis=2) < rad + self.eps)  # u sits on v's goal
+        w += point_segment_distance(Pr, Pr, Gr) < rad  # u sits on v's corridor
+        w += (point_segment_distance(Gr, Pr, Gr) < rad).T  # u, once placed, would sit on v's corridor
+        np.fill_diagonal(w, 0.0)
+        key = np.linalg.norm(Pr - r, axis=1) + np.linalg.norm(Pr - Gr, axis=1)
+        left = np.ones(len(rem), dtype=bool)
+        out = []
+        while left.any():
+            indeg = np.where(left, w[left].sum(axis=0), np.inf)
+            cand = np.flatnonzero(indeg == indeg.min())
+            pick = int(cand[np.argmin(key[cand])])
+            out.append(rem[pick])
+            left[pick] = False
+        return out
+
+    # ------------------------------------------------------------------ buffers
+
+    def blockers(self, P: np.ndarray, j: int) -> list[int]:
+        """Parts that may keep part j from its goal, most likely first."""
+        reach = 2 * self.rr
+        scored = []
+        for k in range(self.n):
+            if k == j:
+                continue
+            rad = self.R[k] + self.R[j]
+            dg = float(np.linalg.norm(P[k] - self.G[j]))
+            corr = float(point_segment_distance(P[k], P[j], self.G[j])[0, 0]) - rad
+            if dg < rad + self.eps:
+                cls = 0
+            elif dg < rad + reach:
+                cls = 1
+            elif corr < reach:
+                cls = 2
+            elif np.linalg.norm(P[k] - P[j]) < rad + reach:
+                cls = 3
+            else:
+                continue
+            scored.append((cls, dg, k))
+        return [k for _, _, k in sorted(scored)[:BLOCKERS_PER_PART]]
+
+    def _spot_masks(self, P: np.ndarray, k: int, j: int) -> list[np.ndarray]:
+        """Acceptable buffer centres for part k (on the grid nodes), strictest first.
+
+        To unblock another part j: off the goals of the parts still to be placed (with room
+        for the robot at the strictest level), off their straight corridors, and away from
+        j's goal. To re-grasp j itself (k == j: no contact direction fits both where it is
+        and at its goal, e.g. from one corner to the opposite one): an open spot, where the
+        robot can attach from any side.
+        """
+        c = self.grid.nodes
+        rem = [i for i in self.remaining(P) if i != k]
+        room = 2 * self.rr
+
+        def off_goals(extra: float) -> np.ndarray:
+            ok = np.ones(len(c), dtype=bool)
+            for i in rem + ([] if k == j else [k]):
+                ok &= np.linalg.norm(c - self.G[i], axis=1) > self.R[k] + self.R[i] + extra
+            return ok
+
+        def off_corridors(extra: float) -> np.ndarray:
+            ok = np.ones(len(c), dtype=bool)
+            for i in rem:
+                seg = point_segment_distance(c, P[i], self.G[i])[:, 0]
+                ok &= seg > self.R[k] + self.R[i] + (extra if i == j else 0.0)
+            return ok
+
+        if k == j:
+            C, RC = self._others(P, k)
+            gap = wall_gaps(c, self.box, self.R[k])
+            for cc, rc in zip(C, RC):
+                gap = np.minimum(gap, np.linalg.norm(c - cc, axis=1) - rc - self.R[k])
+            open_ = gap > room + 4 * self.eps
+            return [open_ & off_goals(room) & off_corridors(0.0), open_ & off_goals(0.0), open_]
+        near_j = np.linalg.norm(c - self.G[j], axis=1) - self.R[k] - self.R[j]
+        strict = off_goals(room) & off_corridors(room)
+        medium = off_goals(0.0) & off_corridors(0.0) & (near_j > room)
+        weak = off_goals(0.0) & (near_j > self.rr)
+        return [strict, medium, weak]
+
+    def _tow_fields(self, P: np.ndarray, k: int, f: _Field) -> list[tuple[float, np.ndarray, int, Search]]:
+        """Shortest-path fields of part k in tow, from where it is, for up to BUFFER_ANGLES
+        reachable contact directions spread around it (cached per state in ``f``).
+        """
+        if k in f.tows:
+            return f.tows[k]
+        C, RC = self._others(P, k)
+        cands = self._contacts(P, k, f, self.units, None)
+        if len(cands) > BUFFER_ANGLES:
+            cands = [cands[i] for i in np.linspace(0, len(cands) - 1, BUFFER_ANGLES).round().astype(int)]
+        out = []
+        for travel, o, node in cands:
+            self._tick()
+            pair = Body([[0.0, 0.0], o], [self.R[k], self.rr])
+            free = self.grid.free(pair, C, RC, self.eps)
+            src = self.grid.connect(P[k], free, lambda a, b, pair=pair: pair.clear(a, b, C, RC, self.box, self.eps))
+            if src[0].size:
+                out.append((travel, o, node, self.grid.search(free, src)))
+        f.tows[k] = out
+        return out
+
+    def buffer_moves(self, P: np.ndarray, k: int, j: int, f: _Field, per_level: int = 2) -> list[Move]:
+        """Cheapest buffer moves of part k (to unblock part j), a few per strictness level."""
+        C, RC = self._others(P, k)
+        moves = []
+        fields = self._tow_fields(P, k, f)
+        seen: set[int] = set()
+        for mask in self._spot_masks(P, k, j):
+            found = []
+            for travel, o, node, s in fields:
+                dist = np.where(mask, s.dist[: self.grid.n], np.inf)
+                spot = int(np.argmin(dist))
+                if math.isfinite(dist[spot]) and spot not in seen:
+                    found.append((travel + float(dist[spot]), spot, o, s, node))
+            for _, spot, o, s, node in sorted(found, key=lambda x: x[0])[:per_level]:
+                seen.add(spot)
+                pair = Body([[0.0, 0.0], o], [self.R[k], self.rr])
+                pts = np.vstack([P[k], self.grid.path(s, spot)])
+                tow = shortcut(pts, lambda a, b, pair=pair: pair.clear(a, b, C, RC, self.box, self.eps))
+                travel = self._travel_path(f, P[k] + o, node)
+                if tow is not None and travel is not None:
+                    moves.append(Move(k, travel, tow, o, buffer=True))
+        return moves
+
+    def _regrasp_first(self, P: np.ndarray, j: int, f: _Field) -> bool:
+        """Whether part j's own grasp is the problem: reachable, goal free, but no contact
+        direction fits both where it is and at its goal.
+        """
+        C, RC = self._others(P, j)
+        if Body([[0.0, 0.0]], [self.R[j]]).gap(self.G[j], C, RC, self.box) <= 0:
+            return False
+        return bool(self._contacts(P, j, f, self.units, None)) and not self._contacts(P, j, f, self.units, self.G[j])
+
+    def unblock(self, P: np.ndarray, order: list[int], f: _Field, depth: int = 1) -> list[Move] | None:
+        """Up to ``depth`` buffer moves and the placement they make possible, or None.
+
+        The first level tries every stuck part in order; deeper levels stay with the same
+        part and only its likeliest helpers (re-grasping it, its two first blockers), which
+        keeps the search small: it runs only when no pair of moves helps.
+        """
+        for j in order if depth == 1 else order[:3]:
+            chain = self._unblock_part(P, j, f, depth)
+            if chain is not None:
+                return chain
+        return None
+
+    def _unblock_part(self, P: np.ndarray, j: int, f: _Field, depth: int,
+                      used: tuple[int, ...] = ()) -> list[Move] | None:
+        ks = self.blockers(P, j)
+        ks = [j, *ks] if self._regrasp_first(P, j, f) else [*ks, j]
+        if depth > 1 or used:
+            ks = ks[:3]
+        for k in ks:
+            if self.buffered[k] + used.count(k) >= BUFFERS_PER_PART:
+                continue
+            for bm in self.buffer_moves(P, k, j, f, per_level=1 if used else 2):
+                self._tick()
+                P2 = P.copy()
+                P2[k] = bm.tow[-1]
+                f2 = self.robot_field(P2, bm.tow[-1] + bm.offset)
+                mv = self.plan_move(P2, j, f2)
+                if mv is not None:
+                    return [bm, mv]
+                if depth > 1:
+                    rest = self._unblock_part(P2, j, f2, depth - 1, (*used, k))
+                    if rest is not None:
+                        return [bm, *rest]
+        return None
+
+    # ------------------------------------------------------------------ the loop
+
+    def solve(self) -> tuple[list[Move], int]:
+        """Plan until every part is at its goal, or give up; returns (moves, reason code)."""
+        P = np.array(self.pb.starts, dtype=np.float64)
+        r = np.array(self.pb.robot_start, dtype=np.float64)
+        moves: list[Move] = []
+        budget = MOVES_PER_PART * self.n
+        after: _Field | None = None
+        try:
+            while True:
+                rem = self.remaining(P)
+                if not rem:
+                    return moves, K.R_ASSEMBLED
+                if len(moves) >= budget:
+                    return moves, K.R_FIXED_POINT
+                self._tick()
+                f = after if after is not None else self.robot_field(P, r)
+                after = None
+                order = self.order(P, r, rem)
+                step = None
+                for m in order:
+                    mv = self.plan_move(P, m, f)
+                    if mv is not None:
+                        step = [mv]
+                        break
+                if step is None:
+                    step = self.unblock(P, order, f) or self.unblock(P, order, f, depth=2)
+                    if step is None:
+                        return moves, K.R_FIXED_POINT
+                for mv in step[: budget - len(moves)]:
+                    if mv.buffer:
+                        self.buffered[mv.part] += 1
+                    P[mv.part] = mv.tow[-1]
+                    r = mv.tow[-1] + mv.offset
+                    moves.append(mv)
+                    after = mv.after
+        except _OutOfTime:
+            return moves, K.R_FIXED_POINT
+
+
+# ---------------------------------------------------------------------------- entry point
+
+
+def plan(problem: Problem, params: Params | None = None, *, resolution: float = 0.5, time_limit_s: float = 30.0,
+         n_angles: int = 36) -> RunResult:
+    """Plan the assembly of ``problem`` one part at a time; the result reads like a reactive run.
+
+    ``resolution`` is the grid spacing of the configuration-space searches, ``n_angles`` the
+    number of contact directions tried per move (plus pushing and pulling along the
+    straight line to the destination). ``params`` supplies ``mate_tol`` (the robot attaches
+    at half of it, and every planned motion keeps at least that clearance unless it starts
+    or ends closer) and ``pi_budget_switches_per_part``.
+    """
+    p = params or Params()
+    planner = _Planner(problem, p, resolution, n_angles, time.perf_counter() + time_limit_s)
+    moves, reason = planner.solve()
+    return assemble_result(problem, p, moves, reason, planner.grid.evaluations)
+
+
+def _densify(poly: np.ndarray) -> np.ndarray:
+    """The points of a polyline after its first, at most ROW_SPACING apart, corners kept exactly."""
+    out = []
+    for a, b in zip(poly[:-1], poly[1:]):
+        k = max(1, math.ceil(float(np.linalg.norm(b - a)) / ROW_SPACING))
+        s = np.arange(1, k + 1)[:, None] / k
+        seg = a + s * (b - a)
+        seg[-1] = b
+        out.append(seg)
+    return np.vstack(out) if out else np.empty((0, 2))
+
+
+def assemble_result(problem: Problem, params: Params, moves: list[Move], reason: int, evaluations: int) -> RunResult:
+    """Lay the moves out as trace rows and switch events, with the engine's codes and metrics."""
+    n = problem.n_parts
+    P = np.array(problem.starts, dtype=np.float64)
+    r = np.array(problem.robot_start, dtype=np.float64)
+    G = np.asarray(problem.goals)
+    robot, parts, mode, active = [r[None]], [P[None].copy()], [K.MODE_NEXT], [-1]
+    events = [(0, K.MODE_NEXT, K.MODE_NEXT, -1, K.R_START, K.C_NONE)]
+    rows = 1
+    budget = params.pi_budget_switches_per_part * n
+    pi_budget = float(np.linalg.norm(P - G)) if budget == 0 else -1.0
+    last = -1
+
+    def add(rob: np.ndarray, prt: np.ndarray, md: int, m: int) -> None:
+        nonlocal rows
+        robot.append(rob)
+        parts.append(prt)
+        mode.extend([md] * len(rob))
+        active.extend([m] * len(rob))
+        rows += len(rob)
+
+    for k, mv in enumerate(moves, start=1):
+        m, last = mv.part, mv.part
+        events.append((rows - 1, K.MODE_NEXT, K.MODE_MATE, m, K.R_SELECTED, K.C_NONE))
+        pts = _densify(mv.travel)
+        add(pts, np.repeat(P[None], len(pts), axis=0), K.MODE_MATE, m)
+        events.append((rows - 1, K.MODE_MATE, K.MODE_MOVE, m, K.R_MATED, K.C_CONTACT))
+        pts = _densify(mv.tow)
+        tow_parts = np.repeat(P[None], len(pts), axis=0)
+        tow_parts[:, m] = pts
+        add(pts + mv.offset, tow_parts, K.MODE_MOVE, m)
+        events.append((rows - 1, K.MODE_MOVE, K.MODE_NEXT, m, K.R_MOVE_BLOCKED, K.C_NONE))
+        P[m] = mv.tow[-1]
+        if k == budget:
+            pi_budget = float(np.linalg.norm(P - G))
+    # the terminal state, once more, in mode done (the state is unchanged)
+    add(robot[-1][-1:], parts[-1][-1:], K.MODE_DONE, -1)
+    events.append((rows - 1, K.MODE_NEXT, K.MODE_DONE, last, reason, K.C_NONE))
+
+    rob = np.vstack(robot)
+    prt = np.concatenate(parts, axis=0)
+    md = np.asarray(mode, dtype=np.float64)
+    act = np.asarray(active)
+    dr = np.r_[0.0, np.linalg.norm(np.diff(rob, axis=0), axis=1)]
+    db = np.r_[0.0, np.linalg.norm(np.diff(prt.reshape(rows, -1), axis=0), axis=1)]
+    t = np.cumsum(dr)
+    R = np.ascontiguousarray(problem.radii)
+    box = np.ascontiguousarray(problem.box)
+    clear = np.array([
+        K.min_clearance(rob[i, 0], rob[i, 1], problem.robot_radius, np.ascontiguousarray(prt[i]), R,
+                        int(act[i]) if md[i] == K.MODE_MOVE else -1, box)
+        for i in range(rows)
+    ])
+    potential = np.linalg.norm((prt - G[None]).reshape(rows, -1), axis=1)
+    trace = np.column_stack([np.arange(rows, dtype=np.float64), t, md, act.astype(np.float64), rob,
+                             prt.reshape(rows, -1), potential, clear])
+    ev = np.array([(s, t[s], a, b, m, why, c) for s, a, b, m, why, c in events], dtype=np.float64)
+    d0 = float(np.linalg.norm(problem.starts - G))
+    d0 = d0 if d0 > 0 else float("nan")
+    robot_path, part_path = float(dr.sum()), float(db.sum())
+    pi = float(potential[-1])
+    return RunResult(
+        termination=REASONS[reason],
+        steps=rows - 1,
+        switches=len(moves),
+        robot_path=robot_path,
+        part_path=part_path,
+        t_final=float(t[-1]),
+        npl=part_path / d0,
+        rpl=robot_path / d0,
+        pi=pi,
+        pi_budget=pi if pi_budget < 0 else pi_budget,
+        evaluations=int(evaluations),
+        trace=trace,
+        events=ev,
+    )

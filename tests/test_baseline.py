@@ -1,0 +1,172 @@
+"""The planning baseline (issue 6): its plans are safe, complete and read like reactive runs."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from pipeline.baseline import plan
+from pipeline.baseline.geometry import segments_clear
+from pipeline.baseline.planner import ROW_SPACING
+from pipeline.engine import kernels as K
+from pipeline.engine.simulate import RunResult, trace_columns
+from pipeline.errors import InputError
+from pipeline.model.params import Params
+from pipeline.model.problem import Problem
+from pipeline.model.study import RunSpec, load_study
+from pipeline.sinks import tables
+
+from .conftest import random_problem
+from .safety import assert_safe, safety_margins
+
+
+def check_plan(p: Problem, res: RunResult, params: Params | None = None) -> None:
+    """Everything a plan must satisfy, assembled or not."""
+    params = params or Params()
+    n, tr, ev = p.n_parts, res.trace, res.events
+    assert tr.shape[1] == len(trace_columns(n)) and ev.shape[1] == 7
+    # rows: a row counter; next-part first, done last
+    assert np.array_equal(tr[:, 0], np.arange(len(tr)))
+    assert res.steps == len(tr) - 1
+    assert tr[0, 2] == K.MODE_NEXT and tr[0, 3] == -1 and tr[-1, 2] == K.MODE_DONE and tr[-1, 3] == -1
+    assert np.array_equal(tr[0, 4:6], p.robot_start) and np.array_equal(tr[0, 6:-2].reshape(n, 2), p.starts)
+    # safety on every row, and the clearance column agrees with the independent check
+    assert_safe(p, tr)
+    assert tr[:, -1].min() == pytest.approx(min(safety_margins(p, tr).values()), abs=1e-9)
+    # rows are dense enough to replay, and the metrics recompute from them
+    dr = np.linalg.norm(np.diff(tr[:, 4:6], axis=0), axis=1)
+    db = np.linalg.norm(np.diff(tr[:, 6:-2], axis=0), axis=1)
+    assert dr.max(initial=0) <= ROW_SPACING + 1e-9 and db.max(initial=0) <= ROW_SPACING + 1e-9
+    assert dr.sum() == pytest.approx(res.robot_path, rel=1e-6, abs=1e-9)
+    assert db.sum() == pytest.approx(res.part_path, rel=1e-6, abs=1e-9)
+    assert np.allclose(tr[:, 1], np.r_[0, np.cumsum(dr)]) and res.t_final == pytest.approx(res.robot_path)
+    d0 = np.linalg.norm(p.starts - p.goals)
+    assert res.npl == pytest.approx(res.part_path / d0) and res.rpl == pytest.approx(res.robot_path / d0)
+    err = np.linalg.norm((tr[:, 6:-2].reshape(len(tr), n, 2) - p.goals).reshape(len(tr), -1), axis=1)
+    assert np.allclose(tr[:, -2], err)  # potential = remaining assembly error |b - d|
+    assert res.pi == pytest.approx(err[-1]) and res.evaluations >= 0
+    # events: start, three per move, then the end
+    assert tuple(ev[0]) == (0, 0, K.MODE_NEXT, K.MODE_NEXT, -1, K.R_START, K.C_NONE)
+    assert len(ev) == 2 + 3 * res.switches
+    assert np.all(np.diff(ev[:, 0]) >= 0) and np.allclose(ev[:, 1], tr[ev[:, 0].astype(int), 1])
+    for k in range(res.switches):
+        sel, mated, moved = ev[1 + 3 * k: 4 + 3 * k]
+        m = int(sel[4])
+        assert tuple(sel[2:]) == (K.MODE_NEXT, K.MODE_MATE, m, K.R_SELECTED, K.C_NONE)
+        assert tuple(mated[2:]) == (K.MODE_MATE, K.MODE_MOVE, m, K.R_MATED, K.C_CONTACT)
+        assert tuple(moved[2:]) == (K.MODE_MOVE, K.MODE_NEXT, m, K.R_MOVE_BLOCKED, K.C_NONE)
+        a, b, c = int(sel[0]), int(mated[0]), int(moved[0])
+        assert (tr[a + 1: b + 1, 2] == K.MODE_MATE).all() and (tr[a + 1: b + 1, 3] == m).all()
+        assert (tr[b + 1: c + 1, 2] == K.MODE_MOVE).all() and (tr[b + 1: c + 1, 3] == m).all()
+        # mated: the robot touches the part within the mating tolerance, then tows it rigidly
+        gap = np.linalg.norm(tr[b, 4:6] - tr[b, 6 + 2 * m: 8 + 2 * m]) - p.robot_radius - p.radii[m]
+        assert 0 < gap < params.mate_tol
+        off = tr[b: c + 1, 4:6] - tr[b: c + 1, 6 + 2 * m: 8 + 2 * m]
+        assert np.allclose(off, off[0], atol=1e-9)
+        # nothing but part m moves while it is towed, no part moves while the robot travels
+        others = np.delete(tr[b: c + 1, 6:-2].reshape(-1, n, 2), m, axis=1)
+        assert np.array_equal(others, np.broadcast_to(others[0], others.shape))
+        assert np.array_equal(tr[a: b + 1, 6:-2], np.broadcast_to(tr[a, 6:-2], (b - a + 1, 2 * n)))
+    last = ev[-1]
+    assert last[2] == K.MODE_NEXT and last[3] == K.MODE_DONE and int(last[0]) == len(tr) - 1
+    assert last[5] == (K.R_ASSEMBLED if res.success else K.R_FIXED_POINT)
+    if res.success:
+        assert np.array_equal(res.final_parts, p.goals) and res.pi == 0.0
+
+
+def random_problems(seeds, n):
+    for seed in seeds:
+        try:
+            yield random_problem(seed, n)
+        except InputError:  # too crowded to draw
+            continue
+
+
+@pytest.mark.parametrize("n", [1, 2, 3, 4, 6, 8])
+def test_plans_on_random_instances_are_safe_and_complete(n):
+    solved = 0
+    for p in random_problems(range(8), n):
+        res = plan(p)
+        check_plan(p, res)
+        solved += res.success
+    assert solved >= 7
+
+
+def test_random_instances_up_to_12_parts_mostly_assemble():
+    """Measured on seeds 0-39 (resolution 0.5): N = 8: 100 %, 10: 97.5 %, 12: 97.5 %; the
+    failures are a robot boxed into its start corner and a part wedged against a wall."""
+    for n, need in ((10, 0.85), (12, 0.8)):
+        res = [(p, plan(p)) for p in random_problems(range(20, 35), n)]
+        for p, r in res:
+            check_plan(p, r)
+        assert np.mean([r.success for _, r in res]) >= need, n
+
+
+def test_paper_instances_sample():
+    runs = load_study("paper").runs
+    for spec in runs[::5]:
+        res = plan(spec.problem, spec.params)
+        check_plan(spec.problem, res, spec.params)
+        assert res.success, spec.run_id
+
+
+@pytest.mark.slow
+def test_every_paper_instance_assembles():
+    """All 150 (measured: 150/150, about 0.1 s each, 6.0 moves on average)."""
+    for spec in load_study("paper").runs:
+        res = plan(spec.problem, spec.params)
+        assert res.success, spec.run_id
+        assert_safe(spec.problem, res.trace)
+
+
+def test_a_swap_needs_a_buffer():
+    p = Problem(np.array([0, 40, 0, 40.0]), 2.0, np.array([4.0, 36.0]), np.array([2.0, 2.0]),
+                np.array([[15.0, 20.0], [25.0, 20.0]]), np.array([[25.0, 20.0], [15.0, 20.0]]), "swap")
+    res = plan(p)
+    check_plan(p, res)
+    assert res.success and res.switches == 3  # one part to a buffer, the other home, then the first
+    moved = res.events[1::3, 4].astype(int)
+    assert moved[0] == moved[2] != moved[1]
+
+
+def test_a_corridor_too_narrow_to_pass_gives_up_safely():
+    p = Problem(np.array([0, 60, 0, 7.0]), 3.0, np.array([4.0, 3.5]), np.array([2.0, 2.0]),
+                np.array([[20.0, 3.5], [35.0, 3.5]]), np.array([[35.0, 3.5], [20.0, 3.5]]), "corridor")
+    res = plan(p)
+    check_plan(p, res)
+    assert res.termination == "fixed_point" and res.pi > 0
+
+
+def test_time_limit_gives_up_honestly():
+    p = random_problem(3, 6)
+    res = plan(p, time_limit_s=0.0)
+    check_plan(p, res)
+    assert res.termination == "fixed_point" and res.switches == 0
+
+
+def test_deterministic():
+    p = random_problem(11, 6)
+    a, b = plan(p), plan(p)
+    assert np.array_equal(a.trace, b.trace) and np.array_equal(a.events, b.events)
+
+
+def test_segments_clear_is_exact_between_samples():
+    """A segment whose ends are far from a disk but whose middle grazes it is refused."""
+    a, b = np.array([[0.0, 0.0]]), np.array([[10.0, 0.0]])
+    disk = np.array([[5.0, 1.5]])
+    box = np.array([-10, 20, -10, 10.0])
+    assert not segments_clear(a, b, 1.0, disk, np.array([0.6]), box, 0.01)[0]
+    assert segments_clear(a, b, 1.0, disk, np.array([0.4]), box, 0.01)[0]
+
+
+def test_results_go_into_the_tables_like_reactive_runs():
+    p = random_problem(5, 4)
+    res = plan(p)
+    spec = RunSpec("baseline-5", "random", "goal", 0, 5, p, Params())
+    row = tables.run_row(spec, res)
+    assert row["success"] and row["switches"] == res.switches and row["min_clearance"] > 0
+    ev = tables.events_frame(spec, res)
+    assert list(ev["reason"][:2]) == ["start", "selected"] and ev["reason"].iloc[-1] == "assembled"
+    st = tables.states_frame(spec, res)
+    assert st["mode"].iloc[0] == "next-part" and st["mode"].iloc[-1] == "done"
+    assert set(st["mode"].unique()) == {"next-part", "mate-part", "move-part", "done"}
