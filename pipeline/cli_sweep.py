@@ -27,13 +27,15 @@ def sweep(
     retries: Annotated[int, typer.Option("--retries", min=0, help="Times a run is retried when it fails or its worker dies.")] = 3,
     fresh: Annotated[bool, typer.Option("--fresh", help="Discard earlier results in the output directory.")] = False,
     states: Annotated[bool, typer.Option("--states/--no-states", help="Write the per-step states tables.")] = False,
+    record: Annotated[bool, typer.Option("--record/--no-record", help="Write a Rerun recording per run (needs no --states; `disk-assembly log` can make them later from states tables).")] = False,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar or summary.")] = False,
 ) -> None:
     """Run a study at every point of a parameter grid into [bold]one[/bold] set of tables.
 
     Every run's row carries its parameter values and its grid point (column [bold]point[/bold]),
     so `analyse` and the notebooks can group by any parameter. Resumes like `simulate`.
-    The states tables are off by default (sweeps are large); use --states to keep them.
+    The states tables and recordings are off by default (sweeps are large); use --states and
+    --record to keep them, e.g. to replay a policy and the planner side by side.
     """
     from pipeline.cli import _overrides
     from pipeline.executors import make_executor
@@ -55,7 +57,10 @@ def sweep(
         st = sweep_study(study, parsed, seeds, _overrides(sets))
     target = out_dir or Path("runs") / st.name
     ex = make_executor(executor, scheduler, jobs, len(st.runs), retries)
-    outputs = Outputs(target, states=states, shared=executor != "dask" or scheduler is None or shared_dir)
+    if record:
+        from pipeline.sinks import recording  # noqa: F401 - imported before the workers fork
+    outputs = Outputs(target, states=states, record=record,
+                      shared=executor != "dask" or scheduler is None or shared_dir)
     result = run_with_progress(st, outputs, ex, fresh=fresh, quiet=quiet, err=err)
     if not quiet:
         _print_points(result.runs, f"{st.name}: {len(result.runs)} runs ({result.computed} simulated, "

@@ -3,13 +3,13 @@
 name: generated
 description: >-
   Random instances, N = 4 to 12 parts of radii 2.5-5, goal packing densities 0.25-0.45,
-  5 instances per cell; workspace sized so the parts cover 4.4 % of it, as in the paper.
+  3 instances per cell; workspace sized so the parts cover 4.4 % of it, as in the paper.
 robot: {radius: 3.0}
 generate:
   n_parts: [4, 6, 8, 10, 12]
   radius: [2.5, 5.0]
   density: [0.25, 0.35, 0.45]
-  instances: 5
+  instances: 3
   seed: 2026
   fill: 0.044
 params:
