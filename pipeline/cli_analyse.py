@@ -2,4 +2,71 @@
 
 from __future__ import annotations
 
-from pipeline.cli import app  # noqa: F401
+from pathlib import Path
+from typing import TYPE_CHECKING, Annotated, Any
+
+import typer
+
+from pipeline.cli import app, err, out, user_errors
+
+if TYPE_CHECKING:
+    from pipeline.analysis.report import Analysis
+
+
+@app.command()
+@user_errors
+def analyse(
+    study_dir: Annotated[Path, typer.Argument(help="A study directory written by `simulate`, e.g. runs/paper.")],
+    out_dir: Annotated[Path | None, typer.Option("--out", "-o", help="Output directory [default: STUDY_DIR/analysis].")] = None,
+    figures: Annotated[bool, typer.Option("--figures/--no-figures", help="Draw the figures (PNG).")] = True,
+    print_only: Annotated[bool, typer.Option("--print-only", help="Print the summary, write nothing.")] = False,
+    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="Print nothing but errors.")] = False,
+) -> None:
+    """Per-goal statistics of a study from its Parquet tables: success rate (95 % CI), npl, rpl,
+    switches, positioning inaccuracy (final and after 3 switches per part), terminations.
+
+    Writes summary.parquet/.csv, metrics.json, trends.csv, failures.csv and figures/*.png
+    under [bold]STUDY_DIR/analysis/[/bold].
+    """
+    from pipeline.analysis.report import analyse as run_analysis
+    from pipeline.analysis.report import default_output_dir, write_outputs
+
+    result = run_analysis(study_dir)
+    if not print_only:
+        target = out_dir or default_output_dir(study_dir)
+        write_outputs(result, target, with_figures=figures)
+    if not quiet:
+        _print(result)
+        if not print_only:
+            err.print(f"wrote {len(result.written)} files -> {target}", highlight=False)
+
+
+def _print(result: Analysis) -> None:
+    from rich.table import Table
+
+    s = result.summary
+    n, k = len(result.tables.runs), int(result.tables.runs["success"].sum())
+    table = Table(title=f"{result.tables.name}: {n} runs, {k} assembled ({result.tables.directory})",
+                  title_justify="left")
+    for col in ("goal", "log10 β", "assembled (95 % CI)", "npl", "rpl", "switches", "pi", "pi@3/part"):
+        table.add_column(col, justify="right")
+    def ms(r: Any, m: str, fmt: str = ".3g") -> str:
+        return f"{r[m + '_mean']:{fmt}} ± {r[m + '_std']:.2g}"
+
+    for _, r in s.iterrows():
+        table.add_row(str(r["goal"]), f"{r['log10_beta']:.2f}",
+                      f"{r['assembled']}/{r['runs']} ({100 * r['success_lo']:.0f}-{100 * r['success_hi']:.0f} %)",
+                      ms(r, "npl"), ms(r, "rpl"), ms(r, "switches"), ms(r, "pi", ".2g"), ms(r, "pi_budget"))
+    out.print(table)
+    terms = [c for c in s.columns if c.startswith("term_") and c != "term_assembled"]
+    why = [f"{r['goal']}: " + ", ".join(f"{c[5:]} {r[c]}" for c in terms if r[c]) for _, r in s.iterrows()
+           if any(r[c] for c in terms)]
+    out.print("not assembled: " + ("; ".join(why) if why else "none"), highlight=False)
+    t = result.trends
+    rises = [f"{m} (p={p:.2g})" for m, p, w in zip(t["metric"], t["p_value"], t["worsens"], strict=True) if w]
+    out.print("rises with difficulty (one-sided, shared starts): " + (", ".join(rises) or "none"), highlight=False,
+              soft_wrap=True)
+    for _, f in result.failures.iterrows():
+        out.print(f"not assembled: {f['run_id']} ({f['termination']}, {f['switches']} switches; off goal: "
+                  f"{f['off_goal'] or '-'}; last: {f['last_block'] or '-'}); see it with "
+                  f"`disk-assembly view {result.tables.directory / f['run_id']}`", highlight=False, soft_wrap=True)

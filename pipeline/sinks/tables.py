@@ -111,9 +111,18 @@ def states_frame(spec: RunSpec, res: RunResult) -> pd.DataFrame:
 # ---------------------------------------------------------------------------- writing
 
 
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
 def _atomic_target(path: Path) -> Path:
+    """A temporary file beside ``path`` with the permissions a plain open() would give
+    (mkstemp makes it owner-only)."""
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    os.fchmod(fd, 0o666 & ~_umask())
     os.close(fd)
     return Path(tmp)
 

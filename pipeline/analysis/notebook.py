@@ -1,0 +1,154 @@
+"""What the analysis notebooks (``analysis/*.py``) share: their parameters and figure display.
+
+A notebook runs three ways: as a DVC stage (``python analysis/difficulty.py``), in the tests
+(``runpy``, pointed at a small study) and in Jupyter (via jupytext, with the kernel's working
+directory ``analysis/``). Its parameters therefore come from, in increasing priority:
+
+1. the defaults written at the top of the notebook;
+2. ``params.yaml`` of the project (found from the working directory upwards): the top-level
+   ``study`` gives ``study_dir = runs/<study>``, the ``notebooks`` section any other key;
+3. environment variables ``DISK_ASSEMBLY_<KEY>`` (e.g. ``DISK_ASSEMBLY_STUDY_DIR``).
+
+Paths from 1 and 2 are relative to the project root, paths from 3 to the working directory.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from pipeline.errors import InputError
+
+ENV_PREFIX = "DISK_ASSEMBLY_"
+PARAMS_FILE = "params.yaml"
+
+
+def project_root(start: Path | None = None) -> Path | None:
+    """The nearest directory at or above ``start`` (default: cwd) holding params.yaml."""
+    here = (start or Path.cwd()).resolve()
+    for d in (here, *here.parents):
+        if (d / PARAMS_FILE).is_file():
+            return d
+    return None
+
+
+def _cast(text: str, default: Any, key: str) -> Any:
+    if isinstance(default, bool):
+        if text.lower() in ("1", "true", "yes", "on"):
+            return True
+        if text.lower() in ("0", "false", "no", "off", ""):
+            return False
+        raise InputError(f"{ENV_PREFIX}{key.upper()}={text!r}: expected true or false")
+    if isinstance(default, (int, float)):
+        try:
+            return type(default)(text)
+        except ValueError:
+            raise InputError(f"{ENV_PREFIX}{key.upper()}={text!r}: expected a {type(default).__name__}") from None
+    if isinstance(default, (list, tuple)):
+        return [t.strip() for t in text.split(",") if t.strip()]
+    return text
+
+
+def parameters(defaults: dict[str, Any], paths: tuple[str, ...] = ("study_dir", "figures_dir", "results_dir"),
+               environ: dict[str, str] | None = None) -> dict[str, Any]:
+    """The notebook's parameters: ``defaults`` < params.yaml < environment (see module doc).
+
+    Keys in ``paths`` come back as absolute ``Path`` objects.
+    """
+    environ = os.environ if environ is None else environ
+    root = project_root()
+    values: dict[str, Any] = dict(defaults)
+    base = {k: root or Path.cwd() for k in values}
+    if root is not None:
+        try:
+            data = yaml.safe_load((root / PARAMS_FILE).read_text(encoding="utf-8")) or {}
+        except (OSError, yaml.YAMLError) as exc:
+            raise InputError(f"{root / PARAMS_FILE}: not readable YAML ({str(exc).splitlines()[0]})") from None
+        if "study_dir" in values and isinstance(data.get("study"), str):
+            values["study_dir"] = f"runs/{data['study']}"
+        section = data.get("notebooks") or {}
+        values.update({k: v for k, v in section.items() if k in values})
+    for key, default in defaults.items():
+        text = environ.get(ENV_PREFIX + key.upper())
+        if text is not None:
+            values[key] = _cast(text, default, key)
+            base[key] = Path.cwd()
+    for key in paths:
+        if key in values and values[key] is not None:
+            p = Path(values[key])
+            values[key] = p if p.is_absolute() else (base[key] / p).resolve()
+    return values
+
+
+def show(fig: Any) -> None:
+    """Display a Figure in Jupyter; do nothing elsewhere (scripts, DVC stages, tests)."""
+    try:
+        from IPython import get_ipython
+        from IPython.display import Image, display
+    except ImportError:
+        return
+    if get_ipython() is None:
+        return
+    import io
+
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=90)
+    display(Image(data=buf.getvalue()))
+
+
+def execute_ipynb(path: Path, out: Path, timeout: int = 600) -> Path:
+    """Run a percent-format notebook in a Jupyter kernel and write the executed ``.ipynb``.
+
+    Needs the ``notebooks`` extra (jupytext, nbclient, ipykernel). The kernel starts in the
+    current directory, like ``python analysis/x.py``, so relative paths mean the same.
+    """
+    try:
+        import jupytext
+        from nbclient import NotebookClient
+    except ImportError as exc:
+        raise InputError(f"--ipynb needs the notebooks extra (pip install -e '.[notebooks]'): {exc}") from None
+    nb = jupytext.read(path)
+    NotebookClient(nb, timeout=timeout, kernel_name="python3", resources={"metadata": {"path": str(Path.cwd())}}
+                   ).execute()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    jupytext.write(nb, out)
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m pipeline.analysis.notebook NB.py ... [--ipynb DIR]``: run notebooks headless.
+
+    As plain Python by default (fast, no Jupyter needed); with ``--ipynb DIR`` in a Jupyter
+    kernel, writing the executed notebooks to DIR. ``-m`` puts the working directory first
+    on sys.path, so the notebooks import this checkout's package, as the other stages do.
+    """
+    import argparse
+    import runpy
+    import sys
+    import time
+
+    ap = argparse.ArgumentParser(prog="python -m pipeline.analysis.notebook", description=main.__doc__)
+    ap.add_argument("notebooks", nargs="+", type=Path)
+    ap.add_argument("--ipynb", type=Path, default=None, help="execute in a kernel; write DIR/<name>.ipynb")
+    args = ap.parse_args(argv)
+    try:
+        for nb in args.notebooks:
+            if not nb.is_file():
+                raise InputError(f"{nb}: no such notebook")
+            t0 = time.perf_counter()
+            if args.ipynb is None:
+                runpy.run_path(str(nb), run_name="__main__")
+            else:
+                execute_ipynb(nb, args.ipynb / f"{nb.stem}.ipynb")
+            print(f"ran {nb} in {time.perf_counter() - t0:.1f} s", file=sys.stderr)
+    except InputError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,67 @@
+"""The analyse stage: a study directory's tables in, summary / metrics / figures out.
+
+Outputs (default ``runs/<study>/analysis/``), all computed from the Parquet tables alone and
+byte-for-byte reproducible from them (no timestamps, fixed float formatting), so DVC sees
+an unchanged output when the tables are unchanged:
+
+- ``summary.parquet``, ``summary.csv``: one row per goal (``summary.summary_table``).
+- ``metrics.json``: overall and per-goal numbers and the trend tests (``dvc metrics show``).
+- ``trends.csv``: does each metric rise with difficulty (``summary.trend_table``).
+- ``failures.csv``: one row per run that was not assembled, and how it ended.
+- ``figures/*.png``: Figs. 6-9, the success rate and a panel of all (``figures``).
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+
+from pipeline.analysis import compare, figures, summary
+from pipeline.analysis.load import StudyTables, load_study
+from pipeline.sinks.tables import write_parquet, write_text
+
+OUTPUT_FILES = ("summary.parquet", "summary.csv", "metrics.json", "trends.csv", "failures.csv")
+
+
+@dataclass
+class Analysis:
+    tables: StudyTables
+    summary: pd.DataFrame
+    trends: pd.DataFrame
+    failures: pd.DataFrame
+    metrics: dict[str, Any]
+    written: list[Path] = field(default_factory=list)
+
+
+def analyse(directory: Path | str) -> Analysis:
+    """Compute everything the stage reports; write nothing."""
+    tables = load_study(directory)
+    table = summary.summary_table(tables.runs, tables.events)
+    trends = summary.trend_table(tables.runs)
+    failures = summary.failure_table(tables)
+    return Analysis(tables, table, trends, failures, summary.metrics(tables.runs, table, trends))
+
+
+def default_output_dir(directory: Path | str) -> Path:
+    return Path(directory) / "analysis"
+
+
+def write_outputs(result: Analysis, out_dir: Path, with_figures: bool = True) -> list[Path]:
+    """Write the tables, the metrics JSON and (optionally) the figures; return the paths."""
+    out_dir = Path(out_dir)
+    written = []
+    write_parquet(result.summary, out_dir / "summary.parquet")
+    for name, df in (("summary.csv", result.summary), ("trends.csv", result.trends),
+                     ("failures.csv", result.failures)):
+        write_text(df.to_csv(index=False, lineterminator="\n"), out_dir / name)
+    write_text(json.dumps(result.metrics, indent=2, allow_nan=False) + "\n", out_dir / "metrics.json")
+    written += [out_dir / f for f in OUTPUT_FILES]
+    if with_figures:
+        refs = compare.references(result.tables.runs)
+        written += figures.save_difficulty_figures(result.summary, out_dir / "figures", refs)
+    result.written = written
+    return written

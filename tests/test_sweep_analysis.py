@@ -1,0 +1,93 @@
+"""Sweeps end to end: the combined tables, the grouping statistics and the two notebooks
+(sensitivity, policies) on tiny sweeps."""
+
+from __future__ import annotations
+
+import runpy
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+from typer.testing import CliRunner
+
+from pipeline.analysis import groups
+from pipeline.cli import app
+
+ROOT = Path(__file__).resolve().parents[1]
+runner = CliRunner()
+
+
+@pytest.fixture(scope="module")
+def sweeps(tmp_path_factory, warm):
+    d = tmp_path_factory.mktemp("sweeps")
+    r = runner.invoke(app, ["sweep", "--study", "smoke", "--grid", "k3=20,24", "--grid", "k1=16,32", "--seeds", "1",
+                            "--out", str(d / "grid"), "-q", "--jobs", "1"])
+    assert r.exit_code == 0, r.output
+    r = runner.invoke(app, ["sweep", "--study", "smoke", "--grid", "policy=corrected,annealed,round-robin",
+                            "--seeds", "2", "--out", str(d / "policies"), "-q", "--jobs", "1"])
+    assert r.exit_code == 0, r.output
+    return d
+
+
+def test_sweep_tables_carry_their_parameters(sweeps):
+    runs = pd.read_parquet(sweeps / "grid" / "runs.parquet")
+    assert len(runs) == 2 * 2 * 2 and runs["run_id"].is_unique
+    assert set(zip(runs["k1"], runs["k3"])) == {(16.0, 20.0), (16.0, 24.0), (32.0, 20.0), (32.0, 24.0)}
+    assert groups.swept_parameters(runs) == ["k1", "k3"]
+    pol = pd.read_parquet(sweeps / "policies" / "runs.parquet")
+    assert set(pol["policy"]) == {"corrected", "annealed", "round-robin"}
+    assert (pol.loc[pol["policy"] == "annealed", "k3_anneal"] == 2.0).all()
+    assert (pol.loc[pol["policy"] == "round-robin", "next_part"] == "round-robin").all()
+
+
+def test_grouping_recomputes_from_the_table(sweeps):
+    runs = pd.read_parquet(sweeps / "grid" / "runs.parquet")
+    t = groups.by_group(runs, "k3").set_index("k3")
+    for k3, g in runs.groupby("k3"):
+        assert t.loc[k3, "runs"] == len(g)
+        assert t.loc[k3, "success_rate"] == pytest.approx(g["success"].mean())
+        assert t.loc[k3, "rpl_mean"] == pytest.approx(g["rpl"].mean())
+        assert t.loc[k3, "success_lo"] <= t.loc[k3, "success_rate"] <= t.loc[k3, "success_hi"]
+
+
+def test_winners_are_computed():
+    table = pd.DataFrame({"policy": ["ref", "a", "b"], "runs": [10, 10, 10], "success_rate": [0.9, 0.9, 0.8],
+                          "switches_mean": [40.0, 30.0, 10.0], "rpl_mean": [20.0, 19.0, 5.0]})
+    vs = groups.versus(table, "policy", "ref")
+    lines = groups.winners(vs, "policy", "ref")
+    assert any(line.startswith("a beats ref on switches by 25%") for line in lines)
+    assert not any(line.startswith("b beats") for line in lines)  # b's success rate is lower
+    vs2 = groups.versus(table[table["policy"] != "a"], "policy", "ref")
+    assert groups.winners(vs2, "policy", "ref")[0].startswith("No group beats ref on switches")
+
+
+def run_notebook(name, monkeypatch, tmp_path, **env):
+    for k, v in env.items():
+        monkeypatch.setenv(f"DISK_ASSEMBLY_{k.upper()}", str(v))
+    monkeypatch.setenv("DISK_ASSEMBLY_FIGURES_DIR", str(tmp_path / "figs"))
+    return runpy.run_path(str(ROOT / "analysis" / name), run_name="__main__")
+
+
+def nonblank(png: Path) -> bool:
+    import matplotlib.image as mpimg
+
+    img = mpimg.imread(png)
+    return png.stat().st_size > 5000 and np.unique(img.reshape(-1, img.shape[-1]), axis=0).shape[0] > 20
+
+
+def test_sensitivity_notebook(sweeps, monkeypatch, tmp_path):
+    ns = run_notebook("sensitivity.py", monkeypatch, tmp_path, sweep_dir=sweeps / "grid")
+    assert ns["swept"] == ["k1", "k3"]
+    assert len(ns["grid"]) == 4
+    assert nonblank(tmp_path / "figs" / "sensitivity.png")
+
+
+def test_policies_notebook(sweeps, monkeypatch, tmp_path):
+    ns = run_notebook("policies.py", monkeypatch, tmp_path, paper_dir=sweeps / "policies",
+                      generated_dir=tmp_path / "absent")
+    paper = ns["paper"].set_index("policy")
+    runs = pd.read_parquet(sweeps / "policies" / "runs.parquet")
+    for pol, g in runs.groupby("policy"):
+        assert paper.loc[pol, "switches_mean"] == pytest.approx(g["switches"].mean())
+    assert nonblank(tmp_path / "figs" / "policies_paper.png")
