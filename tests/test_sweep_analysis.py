@@ -66,6 +66,7 @@ def run_notebook(name, monkeypatch, tmp_path, **env):
     for k, v in env.items():
         monkeypatch.setenv(f"DISK_ASSEMBLY_{k.upper()}", str(v))
     monkeypatch.setenv("DISK_ASSEMBLY_FIGURES_DIR", str(tmp_path / "figs"))
+    monkeypatch.setenv("DISK_ASSEMBLY_RESULTS_DIR", str(tmp_path / "results"))
     return runpy.run_path(str(ROOT / "analysis" / name), run_name="__main__")
 
 
@@ -91,3 +92,6 @@ def test_policies_notebook(sweeps, monkeypatch, tmp_path):
     for pol, g in runs.groupby("policy"):
         assert paper.loc[pol, "switches_mean"] == pytest.approx(g["switches"].mean())
     assert nonblank(tmp_path / "figs" / "policies_paper.png")
+    report = (tmp_path / "results" / "policies.md").read_text()
+    assert "| annealed" in report and ns["statements"]
+    assert all(s in report for s in ns["statements"])
