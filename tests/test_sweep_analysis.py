@@ -41,6 +41,15 @@ def test_sweep_tables_carry_their_parameters(sweeps):
     assert (pol.loc[pol["policy"] == "round-robin", "next_part"] == "round-robin").all()
 
 
+def test_a_sweep_resumes(sweeps):
+    before = (sweeps / "grid" / "runs.parquet").read_bytes()
+    r = runner.invoke(app, ["sweep", "--study", "smoke", "--grid", "k3=20,24", "--grid", "k1=16,32", "--seeds", "1",
+                            "--out", str(sweeps / "grid"), "--jobs", "1"])
+    assert r.exit_code == 0, r.output
+    assert "0 simulated, 8 reused" in r.stdout
+    assert (sweeps / "grid" / "runs.parquet").read_bytes() == before
+
+
 def test_grouping_recomputes_from_the_table(sweeps):
     runs = pd.read_parquet(sweeps / "grid" / "runs.parquet")
     t = groups.by_group(runs, "k3").set_index("k3")

@@ -48,8 +48,11 @@ def packed_goals(rng: np.random.Generator, radii: np.ndarray, density: float, ce
         raise InputError(f"density {density}: must be in (0, 0.8)")
     Rc = math.sqrt((radii**2).sum() / density)
     order = np.argsort(radii)[::-1]
+    n = len(radii)
+    if n == 1:  # one disk fills its own enclosing disk: density is 1 whatever is asked
+        return centre[None, :].copy()
     for _ in range(tries):
-        pos = np.full((len(radii), 2), np.nan)
+        pos = np.full((n, 2), np.nan)
         ok = True
         for i in order:
             for _ in range(2000):
@@ -63,16 +66,27 @@ def packed_goals(rng: np.random.Generator, radii: np.ndarray, density: float, ce
             else:
                 ok = False
                 break
-        if ok:
-            break
-    else:
-        raise InputError(f"density {density}: could not pack {len(radii)} parts this tightly; try a lower density")
-    # scaling up about the centroid only widens the gaps: find the scale of the target density
-    c = pos.mean(axis=0)
-    if goal_density(pos, radii) > density:
-        s = brentq(lambda s: goal_density(c + s * (pos - c), radii) - density, 1.0, 100.0, xtol=1e-12)
+        if not ok:
+            continue
+        # scale about the centroid to the exact density: up only widens the gaps; down is
+        # allowed until the closest pair would come within 1 % of touching
+        c = pos.mean(axis=0)
+
+        def f(s: float, pos: np.ndarray = pos, c: np.ndarray = c) -> float:
+            return goal_density(c + s * (pos - c), radii) - density
+
+        if f(1.0) >= 0:
+            s = brentq(f, 1.0, 100.0, xtol=1e-13)
+        else:
+            dist = np.linalg.norm(pos[:, None] - pos[None], axis=2) + np.eye(n) * 1e300
+            s_min = 1.01 * float(((radii[:, None] + radii[None]) / dist).max()) if n > 1 else 1e-6
+            if s_min >= 1.0 or f(s_min) < 0:
+                continue  # this packing cannot be made that dense: draw another
+            s = brentq(f, s_min, 1.0, xtol=1e-13)
         pos = c + s * (pos - c)
-    return pos - pos.mean(axis=0) + centre
+        return pos - pos.mean(axis=0) + centre
+    raise InputError(f"density {density}: could not pack {n} parts of these radii this tightly; "
+                     "try a lower density")
 
 
 def generate_problem(

@@ -1,0 +1,66 @@
+"""The problem generator: density as asked, nothing overlapping, any N, reproducible."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from pipeline.engine.simulate import simulate
+from pipeline.errors import InputError
+from pipeline.model.generator import generate_problem, goal_density
+from pipeline.model.params import Params
+from pipeline.model.study import load_study
+
+from .safety import assert_safe
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), n=st.integers(1, 20), density=st.sampled_from([0.2, 0.3, 0.4, 0.5]),
+       lo=st.floats(1.0, 3.0), width=st.floats(0.0, 3.0))
+def test_generated_problems_are_valid_and_as_dense_as_asked(seed, n, density, lo, width):
+    try:
+        p = generate_problem(np.random.default_rng(seed), n, (lo, lo + width), density)
+    except InputError as exc:  # a density out of reach is said, never silently missed
+        assert "could not pack" in str(exc)
+        assert n <= 3 or density >= 0.5
+        return
+    # Problem() itself rejects overlaps and bodies outside the box; check again independently
+    assert p.n_parts == n
+    assert goal_density(p.goals, p.radii) == pytest.approx(density if n > 1 else 1.0, rel=1e-6)
+    for pos in (p.starts, p.goals):
+        gaps = np.linalg.norm(pos[:, None] - pos[None], axis=2) - (p.radii[:, None] + p.radii[None])
+        assert (gaps[~np.eye(n, dtype=bool)] > 0).all()
+        assert (pos - p.radii[:, None] > p.box[[0, 2]]).all() and (pos + p.radii[:, None] < p.box[[1, 3]]).all()
+    assert ((p.radii >= lo) & (p.radii <= lo + width)).all()
+
+
+def test_same_seed_same_problem_and_errors():
+    a = generate_problem(np.random.default_rng(5), 8, (2.5, 5.0), 0.4)
+    b = generate_problem(np.random.default_rng(5), 8, (2.5, 5.0), 0.4)
+    np.testing.assert_array_equal(a.starts, b.starts)
+    np.testing.assert_array_equal(a.goals, b.goals)
+    with pytest.raises(InputError, match="density"):
+        generate_problem(np.random.default_rng(5), 8, (2.5, 5.0), 0.9)
+    with pytest.raises(InputError, match="n_parts"):
+        generate_problem(np.random.default_rng(5), 0)
+
+
+def test_generated_study():
+    st_ = load_study("generated")
+    cells = {r.goal for r in st_.runs}
+    assert {r.problem.n_parts for r in st_.runs} == {4, 6, 8, 10, 12}
+    assert len(cells) == 15 and len(st_.runs) == 45
+    for r in st_.runs:
+        d = float(r.goal.split("-d")[1])
+        assert goal_density(r.problem.goals, r.problem.radii) == pytest.approx(d, rel=1e-6)
+    assert len({r.run_id for r in st_.runs}) == len(st_.runs)
+
+
+@pytest.mark.parametrize("method", ["reactive", "planner"])
+def test_twenty_parts_run_safely(warm, method):
+    p = generate_problem(np.random.default_rng(20), 20, (2.0, 3.5), 0.3)
+    res = simulate(p, Params(method=method, switch_budget=30, log_all=True))
+    assert_safe(p, res.trace)
+    assert res.termination in ("assembled", "fixed_point", "switch_budget", "step_budget")
