@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import math
 import shutil
 import tempfile
 import time
@@ -236,11 +235,3 @@ def build_tables(study: Study, out: Outputs, records: dict[str, dict[str, Any]])
     tables.write_parquet(events, out.directory / "events.parquet")
     tables.write_parquet(timings, out.directory / "timings.parquet")
     return runs
-
-
-def fmt_mean_std(values: pd.Series) -> str:
-    v = values.dropna()
-    if v.empty:
-        return "-"
-    sd = v.std(ddof=1) if len(v) > 1 else math.nan
-    return f"{v.mean():.3g} ± {sd:.2g}" if math.isfinite(sd) else f"{v.mean():.3g}"
