@@ -35,9 +35,9 @@ print({k: str(v) for k, v in P.items()})
 
 # %%
 from pipeline.analysis import compare, figures, summary
-from pipeline.analysis.load import load_study
+from pipeline.analysis.load import read_study
 
-tables = load_study(P["study_dir"])
+tables = read_study(P["study_dir"])
 runs = tables.runs
 table = summary.summary_table(runs, tables.events)
 print(f"{tables.name}: {len(runs)} runs over {table.shape[0]} goals, {int(runs['success'].sum())} assembled")

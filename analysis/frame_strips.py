@@ -39,10 +39,10 @@ print({k: str(v) for k, v in P.items()})
 # %%
 from pipeline.analysis.figures import save_figure
 from pipeline.analysis.frames import frame_strip, typical_run
-from pipeline.analysis.load import load_study
+from pipeline.analysis.load import read_study
 from pipeline.analysis.summary import difficulty_order
 
-tables = load_study(P["study_dir"])
+tables = read_study(P["study_dir"])
 runs = tables.runs
 order = difficulty_order(runs)
 easiest, hardest = order[0], order[-1]

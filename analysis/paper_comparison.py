@@ -35,10 +35,10 @@ print({k: str(v) for k, v in P.items()})
 
 # %%
 from pipeline.analysis.compare import compare_with_paper, comparison_markdown
-from pipeline.analysis.load import load_study
-from pipeline.sinks.tables import write_text
+from pipeline.analysis.load import read_study
+from pipeline.io import write_text
 
-tables = load_study(P["study_dir"])
+tables = read_study(P["study_dir"])
 comparison = compare_with_paper(tables.runs)
 comparison[["claim", "where", "paper", "ours", "verdict"]]
 

@@ -35,8 +35,8 @@ import pandas as pd
 
 from pipeline.analysis import groups
 from pipeline.analysis.figures import save_figure
+from pipeline.io import read_table
 from pipeline.model.policies import POLICIES
-from pipeline.sinks.tables import read_table
 
 
 def load(d):

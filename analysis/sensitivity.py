@@ -31,7 +31,7 @@ print({k: str(v) for k, v in P.items()})
 # %%
 from pipeline.analysis import groups
 from pipeline.analysis.figures import save_figure
-from pipeline.sinks.tables import read_table
+from pipeline.io import read_table
 
 runs = read_table(P["sweep_dir"] / "runs.parquet")
 swept = groups.swept_parameters(runs)

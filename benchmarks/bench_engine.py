@@ -23,7 +23,7 @@ def steps_per_second(repeats: int = 3) -> dict[str, float]:
     """Single-core throughput of the compiled automaton on the paper study's problems."""
     from pipeline.engine.simulate import simulate
     from pipeline.model.study import load_study
-    from pipeline.runner import warm_up
+    from pipeline.run.runner import warm_up
 
     warm_up()
     specs = load_study("paper").runs

@@ -21,9 +21,9 @@ def main() -> None:
     import dask
     from distributed import Client, LocalCluster
 
-    from pipeline.executors import DaskExecutor, LocalExecutor, default_jobs
     from pipeline.model.sweep import sweep_study
-    from pipeline.runner import Outputs, run_study, warm_up
+    from pipeline.run.executors import DaskExecutor, LocalExecutor, default_jobs
+    from pipeline.run.runner import Outputs, run_study, warm_up
 
     st = sweep_study("paper", {"k3": [20.0, 24.0, 28.0]}, seeds=10)
     n = len(st.runs)

@@ -34,7 +34,7 @@ BUDGET = 3.0
 
 def cli() -> list[str]:
     exe = Path(sys.executable).with_name("disk-assembly")
-    return [str(exe)] if exe.exists() else [sys.executable, "-m", "pipeline.cli"]
+    return [str(exe)] if exe.exists() else [sys.executable, "-m", "pipeline"]
 
 
 def run(study: str, extra: list[str], out: Path, jobs: int | None) -> float:

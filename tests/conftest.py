@@ -24,6 +24,6 @@ def random_problem(seed: int, n: int = 4, box: np.ndarray = BOX, rho_r: float = 
 @pytest.fixture(scope="session")
 def warm():
     """Compile the kernels once per session."""
-    from pipeline.runner import warm_up
+    from pipeline.run.runner import warm_up
 
     warm_up()

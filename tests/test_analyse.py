@@ -13,12 +13,12 @@ import pytest
 from typer.testing import CliRunner
 
 from pipeline.analysis import compare, frames, summary
-from pipeline.analysis.load import load_study
+from pipeline.analysis.load import read_study
 from pipeline.analysis.report import OUTPUT_FILES
 from pipeline.cli import app
-from pipeline.executors import InlineExecutor
-from pipeline.model.study import load_study as load_study_spec
-from pipeline.runner import Outputs, run_study
+from pipeline.model.study import load_study
+from pipeline.run.executors import InlineExecutor
+from pipeline.run.runner import Outputs, run_study
 
 runner = CliRunner()
 PNG = b"\x89PNG\r\n\x1a\n"
@@ -30,7 +30,7 @@ MIXED_BUDGET = 34
 @pytest.fixture(scope="session")
 def mixed_study(tmp_path_factory, warm):
     """The paper's six goals x 3 starts, with a switch budget that makes some runs fail."""
-    st = load_study_spec("paper", {"switch_budget": MIXED_BUDGET}).select(max_starts=3)
+    st = load_study("paper", {"switch_budget": MIXED_BUDGET}).select(max_starts=3)
     out = tmp_path_factory.mktemp("mixed") / "paper"
     res = run_study(st, Outputs(out), InlineExecutor())
     assert not res.failed
@@ -275,7 +275,7 @@ def test_comparison_verdicts_follow_the_data():
 
 
 def test_frame_moments_start_moves_end(mixed_study):
-    tables = load_study(mixed_study)
+    tables = read_study(mixed_study)
     rid = frames.typical_run(tables.runs, "f")
     m = frames.moments(tables.run_events(rid), n_frames=6)
     ev = tables.run_events(rid)

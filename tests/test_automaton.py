@@ -5,10 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pipeline.engine.simulate import MODES, REASONS, simulate
+from pipeline.engine.simulate import simulate
 from pipeline.model.params import Params
 from pipeline.model.problem import Problem
 from pipeline.model.study import load_study
+from pipeline.trajectory import MODES, REASONS
 
 from .safety import assert_safe
 

@@ -9,12 +9,12 @@ from pipeline.baseline import plan
 from pipeline.baseline.geometry import segments_clear
 from pipeline.baseline.planner import ROW_SPACING
 from pipeline.engine import kernels as K
-from pipeline.engine.simulate import RunResult, trace_columns
 from pipeline.errors import InputError
 from pipeline.model.params import Params
 from pipeline.model.problem import Problem
 from pipeline.model.study import RunSpec, load_study
 from pipeline.sinks import tables
+from pipeline.trajectory import RunResult, trace_columns
 
 from .conftest import random_problem
 from .safety import assert_safe, safety_margins

@@ -7,9 +7,9 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from pipeline.executors import LocalExecutor
 from pipeline.model.study import load_study
-from pipeline.runner import Outputs, run_study, warm_up
+from pipeline.run.executors import LocalExecutor
+from pipeline.run.runner import Outputs, run_study, warm_up
 
 from .safety import assert_safe
 

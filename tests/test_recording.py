@@ -19,8 +19,8 @@ from rerun.chunk import RrdReader
 from typer.testing import CliRunner
 
 from pipeline.cli import app
-from pipeline.engine.simulate import MODES
-from pipeline.sinks import recording
+from pipeline.sinks import recording, viewers
+from pipeline.trajectory import MODES
 
 runner = CliRunner()
 RUNS = ("a-00", "f-00")  # smoke --starts 1: the easiest and the hardest goal
@@ -431,8 +431,8 @@ def test_connect_streams_each_run_to_a_viewer(tmp_path, tables):
     """--connect: a gRPC server (`rerun --save`, headless) receives every simulated run."""
     port = free_port()
     saved = tmp_path / "live.rrd"
-    server = subprocess.Popen([recording.viewer_executable(), "--bind", "127.0.0.1", "--port", str(port),
-                               "--save", str(saved)], env=recording.viewer_env(),
+    server = subprocess.Popen([viewers.viewer_executable(), "--bind", "127.0.0.1", "--port", str(port),
+                               "--save", str(saved)], env=viewers.viewer_env(),
                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         wait_listening(port)
@@ -459,7 +459,7 @@ def test_connect_streams_each_run_to_a_viewer(tmp_path, tables):
 
 def test_serve_web_binds_localhost(tables, study):
     port, web = free_port(), free_port()
-    proc, url = recording.start_viewer(web=True, port=port, web_port=web)
+    proc, url = viewers.start_viewer(web=True, port=port, web_port=web)
     try:
         assert url == f"rerun+http://127.0.0.1:{port}/proxy"
         wait_listening(web)
@@ -469,9 +469,9 @@ def test_serve_web_binds_localhost(tables, study):
         recording.build_recording(row, tables["bodies"][tables["bodies"]["run_id"] == rid], tables["states"][rid],
                                   tables["events"][tables["events"]["run_id"] == rid], connect=url)
         assert proc.poll() is None
-        assert "127.0.0.1" in recording.web_viewer_url(url, web)
+        assert "127.0.0.1" in viewers.web_viewer_url(url, web)
     finally:
-        recording._stop(proc)
+        viewers._stop(proc)
     assert proc.poll() is not None
 
 
@@ -479,9 +479,9 @@ def test_serve_web_binds_localhost(tables, study):
                                       ("host:1234", "rerun+http://host:1234/proxy"),
                                       ("rerun+http://h:1/proxy", "rerun+http://h:1/proxy")])
 def test_grpc_url(addr, url):
-    assert recording.grpc_url(addr) == url
+    assert viewers.grpc_url(addr) == url
 
 
 def test_modes_constant_matches_engine():
     assert set(recording.MODE_COLORS) == set(MODES)
-    assert os.path.basename(recording.viewer_executable()) == "rerun"
+    assert os.path.basename(viewers.viewer_executable()) == "rerun"

@@ -6,10 +6,10 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from pipeline.executors import InlineExecutor, LocalExecutor
 from pipeline.model.paper import PAPER_LOG10_BETA
 from pipeline.model.study import builtin_studies, load_study
-from pipeline.runner import Outputs, run_study, warm_up
+from pipeline.run.executors import InlineExecutor, LocalExecutor
+from pipeline.run.runner import Outputs, run_study, warm_up
 
 
 def test_paper_study_design():

@@ -7,7 +7,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from pipeline.model.study import load_study
-from pipeline.runner import Outputs, run_study
+from pipeline.run.runner import Outputs, run_study
 
 
 @pytest.fixture(scope="module")

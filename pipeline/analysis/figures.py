@@ -8,14 +8,13 @@ difficulty grows to the right, as in the paper.
 
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 
 import pandas as pd
 from matplotlib.figure import Figure
 
 from pipeline.analysis.summary import LABELS
+from pipeline.io import atomic_path
 
 # file stem -> (summary column prefix, title); the paper's figure numbers where it has one
 DIFFICULTY_FIGURES: dict[str, tuple[str, str]] = {
@@ -96,23 +95,10 @@ def difficulty_panel(summary: pd.DataFrame, references: dict[str, tuple[float, s
     return fig
 
 
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
-
-
 def save_figure(fig: Figure, path: Path, dpi: int = 110) -> Path:
-    """Write a PNG atomically (temporary name, then rename), like every other output."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    try:
+    """Write a PNG atomically (:func:`pipeline.io.atomic_path`), like every other output."""
+    with atomic_path(path, suffix=".tmp.png") as tmp:
         fig.savefig(tmp, format="png", dpi=dpi, metadata=PNG_METADATA)
-        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600: give the figure the usual mode
-        os.replace(tmp, path)
-    finally:
-        Path(tmp).unlink(missing_ok=True)
     return path
 
 
@@ -123,7 +109,10 @@ def save_difficulty_figures(summary: pd.DataFrame, directory: Path,
     paths = []
     for stem, (metric, title) in DIFFICULTY_FIGURES.items():
         fig = metric_vs_difficulty(summary, metric, title=title, reference=references.get(metric))
+        assert fig is not None  # a new figure when no axes are given
         paths.append(save_figure(fig, directory / f"{stem}.png"))
-    paths.append(save_figure(success_vs_difficulty(summary), directory / f"{SUCCESS_FIGURE}.png"))
+    fig = success_vs_difficulty(summary)
+    assert fig is not None
+    paths.append(save_figure(fig, directory / f"{SUCCESS_FIGURE}.png"))
     paths.append(save_figure(difficulty_panel(summary, references), directory / f"{PANEL_FIGURE}.png", dpi=90))
     return paths

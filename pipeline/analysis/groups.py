@@ -11,9 +11,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from pipeline.analysis.summary import wilson_interval
-
-METRICS = ("npl", "rpl", "switches", "pi", "pi_budget")
+from pipeline.analysis.summary import METRICS, wilson_interval
 
 
 def by_group(runs: pd.DataFrame, keys: str | list[str], timings: pd.DataFrame | None = None) -> pd.DataFrame:

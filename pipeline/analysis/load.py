@@ -13,14 +13,15 @@ from pathlib import Path
 import pandas as pd
 
 from pipeline.errors import InputError
-from pipeline.sinks.tables import read_table
+from pipeline.io import read_table
+from pipeline.trajectory import trace_columns
 
 # The columns analysis relies on; anything else in the tables is carried along untouched.
 RUNS_COLUMNS = ("run_id", "goal", "config", "log10_beta", "n_parts", "success", "termination", "switches",
                 "npl", "rpl", "pi", "pi_budget")
 BODIES_COLUMNS = ("run_id", "body", "radius", "start_x", "start_y", "goal_x", "goal_y")
 EVENTS_COLUMNS = ("run_id", "step", "t", "from_mode", "to_mode", "part", "reason", "cause")
-STATES_COLUMNS = ("step", "t", "mode", "active_part", "robot_x", "robot_y")
+STATES_COLUMNS = tuple(trace_columns(0))  # plus part{i}_x/_y for each part
 
 
 def _require(df: pd.DataFrame, columns: tuple[str, ...], path: Path) -> pd.DataFrame:
@@ -76,7 +77,7 @@ class StudyTables:
         return self.events[self.events["run_id"] == run_id].reset_index(drop=True)
 
 
-def load_study(directory: Path | str) -> StudyTables:
+def read_study(directory: Path | str) -> StudyTables:
     """Read runs, bodies and events of ``directory`` (e.g. ``runs/paper``)."""
     d = Path(directory)
     if not d.is_dir():

@@ -15,6 +15,7 @@ Paths from 1 and 2 are relative to the project root, paths from 3 to the working
 from __future__ import annotations
 
 import os
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -58,7 +59,7 @@ def parameters(defaults: dict[str, Any], paths: tuple[str, ...] = ("study_dir", 
 
     Keys in ``paths`` come back as absolute ``Path`` objects.
     """
-    environ = os.environ if environ is None else environ
+    env: Mapping[str, str] = os.environ if environ is None else environ
     root = project_root()
     values: dict[str, Any] = dict(defaults)
     base = {k: root or Path.cwd() for k in values}
@@ -72,7 +73,7 @@ def parameters(defaults: dict[str, Any], paths: tuple[str, ...] = ("study_dir", 
         section = data.get("notebooks") or {}
         values.update({k: v for k, v in section.items() if k in values})
     for key, default in defaults.items():
-        text = environ.get(ENV_PREFIX + key.upper())
+        text = env.get(ENV_PREFIX + key.upper())
         if text is not None:
             values[key] = _cast(text, default, key)
             base[key] = Path.cwd()

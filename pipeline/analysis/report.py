@@ -21,8 +21,8 @@ from typing import Any
 import pandas as pd
 
 from pipeline.analysis import compare, figures, summary
-from pipeline.analysis.load import StudyTables, load_study
-from pipeline.sinks.tables import write_parquet, write_text
+from pipeline.analysis.load import StudyTables, read_study
+from pipeline.io import write_parquet, write_text
 
 OUTPUT_FILES = ("summary.parquet", "summary.csv", "metrics.json", "trends.csv", "failures.csv")
 
@@ -39,7 +39,7 @@ class Analysis:
 
 def analyse(directory: Path | str) -> Analysis:
     """Compute everything the stage reports; write nothing."""
-    tables = load_study(directory)
+    tables = read_study(directory)
     table = summary.summary_table(tables.runs, tables.events)
     trends = summary.trend_table(tables.runs)
     failures = summary.failure_table(tables)

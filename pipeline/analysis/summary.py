@@ -14,7 +14,7 @@ import numpy as np
 import pandas as pd
 from scipy import stats
 
-from pipeline.engine.simulate import TERMINATIONS
+from pipeline.trajectory import TERMINATIONS
 
 if TYPE_CHECKING:
     from pipeline.analysis.load import StudyTables

@@ -9,6 +9,7 @@ smoother asks "which later vertex is visible from here?" for a whole path in one
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 
 def point_segment_distance(c: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -40,17 +41,17 @@ def segments_clear(a: np.ndarray, b: np.ndarray, radius: float, centres: np.ndar
     ok = (wall_gaps(a, box, radius) > 0) & (wall_gaps(b, box, radius) > 0)
     if centres.shape[0] == 0:
         return ok
-    rr = (radii + radius)[None, :]
+    reach = (radii + radius)[None, :]
     # plain arithmetic on (M, K) arrays: this is the planner's innermost test
     wx = centres[None, :, 0] - a[:, 0:1]
     wy = centres[None, :, 1] - a[:, 1:2]
     dx = b[:, 0:1] - a[:, 0:1]
     dy = b[:, 1:2] - a[:, 1:2]
-    ga = np.sqrt(wx * wx + wy * wy) - rr
-    gb = np.sqrt((wx - dx) ** 2 + (wy - dy) ** 2) - rr
+    ga = np.sqrt(wx * wx + wy * wy) - reach
+    gb = np.sqrt((wx - dx) ** 2 + (wy - dy) ** 2) - reach
     ll = dx * dx + dy * dy
     s = np.clip((wx * dx + wy * dy) / np.maximum(ll, 1e-300), 0.0, 1.0)
-    seg = np.sqrt((wx - s * dx) ** 2 + (wy - s * dy) ** 2) - rr
+    seg = np.sqrt((wx - s * dx) ** 2 + (wy - s * dy) ** 2) - reach
     th = np.minimum(eps, 0.5 * np.minimum(ga, gb))
     return ok & np.all((ga > 0) & (gb > 0) & (seg > th), axis=1)
 
@@ -73,7 +74,7 @@ class Body:
     and the part it tows (offsets relative to the reference point, the part's centre).
     """
 
-    def __init__(self, offsets: np.ndarray, radii: np.ndarray) -> None:
+    def __init__(self, offsets: ArrayLike, radii: ArrayLike) -> None:
         self.offsets = np.atleast_2d(np.asarray(offsets, dtype=np.float64))
         self.radii = np.atleast_1d(np.asarray(radii, dtype=np.float64))
 

@@ -22,7 +22,7 @@ cannot oscillate. If nothing helps, or the move budget (``4 N``) or the time lim
 spent, the planner gives up honestly: ``fixed_point``, the parts left where they are.
 Runs are deterministic unless the time limit cuts them short.
 
-The result is a :class:`~pipeline.engine.simulate.RunResult` like the reactive engine's,
+The result is a :class:`~pipeline.trajectory.RunResult` like the reactive engine's,
 so tables, recordings and analysis treat both alike. Its trace samples every path at most
 every ``ROW_SPACING`` (and at every corner); ``potential`` is the remaining assembly error
 ``|b - d|``; ``t`` is the robot's cumulative path length; ``evaluations`` counts the grid
@@ -34,16 +34,16 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from pipeline.baseline.geometry import Body, point_segment_distance, polyline_length, wall_gaps
 from pipeline.baseline.grid import Grid, Search, Visible, shortcut
-from pipeline.engine import kernels as K
-from pipeline.engine.simulate import REASONS, RunResult
 from pipeline.model.params import Params
 from pipeline.model.problem import Problem
+from pipeline.trajectory import REASONS, Cause, Mode, Reason, RunResult, Trace, clearance
 
 ROW_SPACING = 0.25  # largest distance between logged rows along a path
 MOVES_PER_PART = 4  # the move budget is MOVES_PER_PART * N
@@ -87,7 +87,7 @@ class _Planner:
         self.pb = problem
         self.n = problem.n_parts
         self.R = np.asarray(problem.radii)
-        self.rr = problem.robot_radius
+        self.robot_radius = problem.robot_radius
         self.box = np.asarray(problem.box)
         self.G = np.asarray(problem.goals)
         # attach at half the mating tolerance (the engine mates below mate_tol); keep the same
@@ -95,7 +95,7 @@ class _Planner:
         self.gap = 0.5 * params.mate_tol
         self.eps = self.gap
         self.grid = Grid(self.box, resolution)
-        self.robot = Body([[0.0, 0.0]], [self.rr])
+        self.robot = Body([[0.0, 0.0]], [self.robot_radius])
         a = 2 * np.pi * np.arange(n_angles) / n_angles
         self.units = np.column_stack([np.cos(a), np.sin(a)])
         self.deadline = deadline
@@ -152,7 +152,7 @@ class _Planner:
         (estimated travel, offset, travel node), one per direction in ``units``.
         """
         C, RC = self._others(P, m)
-        offs = (self.rr + self.R[m] + self.gap) * units
+        offs = (self.robot_radius + self.R[m] + self.gap) * units
         ok = self.robot.gaps(P[m] + offs, C, RC, self.box) > self.eps
         if dest is not None:
             ok &= self.robot.gaps(dest + offs, C, RC, self.box) > self.eps
@@ -242,7 +242,7 @@ class _Planner:
     def _tow(self, P: np.ndarray, m: int, o: np.ndarray, dest: np.ndarray, limit: float) -> np.ndarray | None:
         """The pair's shortest tow of part m (robot at offset ``o``) to ``dest`` on the grid, or None."""
         C, RC = self._others(P, m)
-        pair = Body([[0.0, 0.0], o], [self.R[m], self.rr])
+        pair = Body(np.vstack([(0.0, 0.0), o]), [self.R[m], self.robot_radius])
 
         def vis(a: np.ndarray, b: np.ndarray) -> np.ndarray:
             return pair.clear(a, b, C, RC, self.box, self.eps)
@@ -260,7 +260,7 @@ class _Planner:
     def _reachable(self, f: _Field, i: int) -> bool:
         """Whether the robot's field reaches the grid ring around part i (cheap, approximate)."""
         if i not in f.reach:
-            idx = self.grid.near(f.P[i], self.rr + self.R[i] + 2 * self.grid.res)
+            idx = self.grid.near(f.P[i], self.robot_radius + self.R[i] + 2 * self.grid.res)
             f.reach[i] = bool(np.isfinite(f.search.dist[idx]).any())
         return f.reach[i]
 
@@ -304,7 +304,7 @@ class _Planner:
 
     def blockers(self, P: np.ndarray, j: int) -> list[int]:
         """Parts that may keep part j from its goal, most likely first."""
-        reach = 2 * self.rr
+        reach = 2 * self.robot_radius
         scored = []
         for k in range(self.n):
             if k == j:
@@ -336,7 +336,7 @@ class _Planner:
         """
         c = self.grid.nodes
         rem = [i for i in self.remaining(P) if i != k]
-        room = 2 * self.rr
+        room = 2 * self.robot_radius
 
         def off_goals(extra: float) -> np.ndarray:
             ok = np.ones(len(c), dtype=bool)
@@ -361,7 +361,7 @@ class _Planner:
         near_j = np.linalg.norm(c - self.G[j], axis=1) - self.R[k] - self.R[j]
         strict = off_goals(room) & off_corridors(room)
         medium = off_goals(0.0) & off_corridors(0.0) & (near_j > room)
-        weak = off_goals(0.0) & (near_j > self.rr)
+        weak = off_goals(0.0) & (near_j > self.robot_radius)
         return [strict, medium, weak]
 
     def _tow_fields(self, P: np.ndarray, k: int, f: _Field) -> list[tuple[float, np.ndarray, int, Search]]:
@@ -377,13 +377,17 @@ class _Planner:
         out = []
         for travel, o, node in cands:
             self._tick()
-            pair = Body([[0.0, 0.0], o], [self.R[k], self.rr])
+            pair = Body(np.vstack([(0.0, 0.0), o]), [self.R[k], self.robot_radius])
             free = self.grid.free(pair, C, RC, self.eps)
-            src = self.grid.connect(P[k], free, lambda a, b, pair=pair: pair.clear(a, b, C, RC, self.box, self.eps))
+            src = self.grid.connect(P[k], free, self._clear_check(pair, C, RC))
             if src[0].size:
                 out.append((travel, o, node, self.grid.search(free, src)))
         f.tows[k] = out
         return out
+
+    def _clear_check(self, pair: Body, C: np.ndarray, RC: np.ndarray) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
+        """Whether ``pair`` sweeps clear between reference points a and b (for grid searches)."""
+        return lambda a, b: pair.clear(a, b, C, RC, self.box, self.eps)
 
     def buffer_moves(self, P: np.ndarray, k: int, j: int, f: _Field, per_level: int = 2) -> list[Move]:
         """Cheapest buffer moves of part k (to unblock part j), a few per strictness level."""
@@ -400,12 +404,12 @@ class _Planner:
                     found.append((travel + float(dist[spot]), spot, o, s, node))
             for _, spot, o, s, node in sorted(found, key=lambda x: x[0])[:per_level]:
                 seen.add(spot)
-                pair = Body([[0.0, 0.0], o], [self.R[k], self.rr])
+                pair = Body(np.vstack([(0.0, 0.0), o]), [self.R[k], self.robot_radius])
                 pts = np.vstack([P[k], self.grid.path(s, spot)])
-                tow = shortcut(pts, lambda a, b, pair=pair: pair.clear(a, b, C, RC, self.box, self.eps))
-                travel = self._travel_path(f, P[k] + o, node)
-                if tow is not None and travel is not None:
-                    moves.append(Move(k, travel, tow, o, buffer=True))
+                tow = shortcut(pts, self._clear_check(pair, C, RC))
+                travel_path = self._travel_path(f, P[k] + o, node)
+                if tow is not None and travel_path is not None:
+                    moves.append(Move(k, travel_path, tow, o, buffer=True))
         return moves
 
     def _regrasp_first(self, P: np.ndarray, j: int, f: _Field) -> bool:
@@ -466,9 +470,9 @@ class _Planner:
             while True:
                 rem = self.remaining(P)
                 if not rem:
-                    return moves, K.R_ASSEMBLED
+                    return moves, Reason.ASSEMBLED
                 if len(moves) >= budget:
-                    return moves, K.R_FIXED_POINT
+                    return moves, Reason.FIXED_POINT
                 self._tick()
                 f = after if after is not None else self.robot_field(P, r)
                 after = None
@@ -482,7 +486,7 @@ class _Planner:
                 if step is None:
                     step = self.unblock(P, order, f) or self.unblock(P, order, f, depth=2)
                     if step is None:
-                        return moves, K.R_FIXED_POINT
+                        return moves, Reason.FIXED_POINT
                 for mv in step[: budget - len(moves)]:
                     if mv.buffer:
                         self.buffered[mv.part] += 1
@@ -491,7 +495,7 @@ class _Planner:
                     moves.append(mv)
                     after = mv.after
         except _OutOfTime:
-            return moves, K.R_FIXED_POINT
+            return moves, Reason.FIXED_POINT
 
 
 # ---------------------------------------------------------------------------- entry point
@@ -531,8 +535,10 @@ def assemble_result(problem: Problem, params: Params, moves: list[Move], reason:
     P = np.array(problem.starts, dtype=np.float64)
     r = np.array(problem.robot_start, dtype=np.float64)
     G = np.asarray(problem.goals)
-    robot, parts, mode, active = [r[None]], [P[None].copy()], [K.MODE_NEXT], [-1]
-    events = [(0, K.MODE_NEXT, K.MODE_NEXT, -1, K.R_START, K.C_NONE)]
+    robot, parts = [r[None]], [P[None].copy()]
+    mode: list[int] = [Mode.NEXT]
+    active: list[int] = [-1]
+    events: list[tuple[int, int, int, int, int, int]] = [(0, Mode.NEXT, Mode.NEXT, -1, Reason.START, Cause.NONE)]
     rows = 1
     budget = params.pi_budget_switches_per_part * n
     pi_budget = float(np.linalg.norm(P - G)) if budget == 0 else -1.0
@@ -548,21 +554,21 @@ def assemble_result(problem: Problem, params: Params, moves: list[Move], reason:
 
     for k, mv in enumerate(moves, start=1):
         m, last = mv.part, mv.part
-        events.append((rows - 1, K.MODE_NEXT, K.MODE_MATE, m, K.R_SELECTED, K.C_NONE))
+        events.append((rows - 1, Mode.NEXT, Mode.MATE, m, Reason.SELECTED, Cause.NONE))
         pts = _densify(mv.travel)
-        add(pts, np.repeat(P[None], len(pts), axis=0), K.MODE_MATE, m)
-        events.append((rows - 1, K.MODE_MATE, K.MODE_MOVE, m, K.R_MATED, K.C_CONTACT))
+        add(pts, np.repeat(P[None], len(pts), axis=0), Mode.MATE, m)
+        events.append((rows - 1, Mode.MATE, Mode.MOVE, m, Reason.MATED, Cause.CONTACT))
         pts = _densify(mv.tow)
         tow_parts = np.repeat(P[None], len(pts), axis=0)
         tow_parts[:, m] = pts
-        add(pts + mv.offset, tow_parts, K.MODE_MOVE, m)
-        events.append((rows - 1, K.MODE_MOVE, K.MODE_NEXT, m, K.R_MOVE_BLOCKED, K.C_NONE))
+        add(pts + mv.offset, tow_parts, Mode.MOVE, m)
+        events.append((rows - 1, Mode.MOVE, Mode.NEXT, m, Reason.MOVE_BLOCKED, Cause.NONE))
         P[m] = mv.tow[-1]
         if k == budget:
             pi_budget = float(np.linalg.norm(P - G))
     # the terminal state, once more, in mode done (the state is unchanged)
-    add(robot[-1][-1:], parts[-1][-1:], K.MODE_DONE, -1)
-    events.append((rows - 1, K.MODE_NEXT, K.MODE_DONE, last, reason, K.C_NONE))
+    add(robot[-1][-1:], parts[-1][-1:], Mode.DONE, -1)
+    events.append((rows - 1, Mode.NEXT, Mode.DONE, last, reason, Cause.NONE))
 
     rob = np.vstack(robot)
     prt = np.concatenate(parts, axis=0)
@@ -571,31 +577,21 @@ def assemble_result(problem: Problem, params: Params, moves: list[Move], reason:
     dr = np.r_[0.0, np.linalg.norm(np.diff(rob, axis=0), axis=1)]
     db = np.r_[0.0, np.linalg.norm(np.diff(prt.reshape(rows, -1), axis=0), axis=1)]
     t = np.cumsum(dr)
-    R = np.ascontiguousarray(problem.radii)
-    box = np.ascontiguousarray(problem.box)
-    clear = np.array([
-        K.min_clearance(rob[i, 0], rob[i, 1], problem.robot_radius, np.ascontiguousarray(prt[i]), R,
-                        int(act[i]) if md[i] == K.MODE_MOVE else -1, box)
-        for i in range(rows)
-    ])
+    prt = prt.reshape(rows, n, 2)
+    clear = clearance(problem, rob, prt, np.where(md == Mode.MOVE, act, -1))
     potential = np.linalg.norm((prt - G[None]).reshape(rows, -1), axis=1)
-    trace = np.column_stack([np.arange(rows, dtype=np.float64), t, md, act.astype(np.float64), rob,
-                             prt.reshape(rows, -1), potential, clear])
+    trace = Trace.build(np.arange(rows, dtype=np.float64), t, md, act, rob, prt, potential, clear)
     ev = np.array([(s, t[s], a, b, m, why, c) for s, a, b, m, why, c in events], dtype=np.float64)
-    d0 = float(np.linalg.norm(problem.starts - G))
-    d0 = d0 if d0 > 0 else float("nan")
     robot_path, part_path = float(dr.sum()), float(db.sum())
     pi = float(potential[-1])
-    return RunResult(
+    return RunResult.from_paths(
+        problem,
         termination=REASONS[reason],
         steps=rows - 1,
         switches=len(moves),
         robot_path=robot_path,
         part_path=part_path,
         t_final=float(t[-1]),
-        npl=part_path / d0,
-        rpl=robot_path / d0,
-        pi=pi,
         pi_budget=pi if pi_budget < 0 else pi_budget,
         evaluations=int(evaluations),
         trace=trace,

@@ -14,6 +14,7 @@ directions as the paper's quotients, without ever forming beta (up to 1e57).
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
@@ -60,6 +61,51 @@ RULE_ROUND_ROBIN = 3  # unplaced parts in turn, in index order
 RULE_NEAREST = 4  # the unplaced part nearest to the robot
 
 INF = np.inf
+
+
+class Settings(NamedTuple):
+    """Everything the automaton reads besides the problem: built from Params by the engine
+    (``pipeline.engine.simulate.settings``); the names are Params' own, the codes are above.
+    """
+
+    k1: float
+    k2: float
+    k3: float
+    k3_anneal: float
+    k3_clear: float
+    k2_retry: float
+    goal_tol: float
+    mate_tol: float
+    progress_min: float
+    h_init: float
+    h_min: float
+    h_max: float
+    atol: float
+    dtol: float
+    stall_window: int
+    stall_dist: float
+    switch_budget: int
+    max_steps: int
+    max_segment_steps: int
+    variant: int  # VARIANT_*
+    rule: int  # RULE_*
+    log_arc: float
+    log_rel: float
+    log_all: bool
+    pi_budget_switches: int  # switches after which pi_budget is measured
+
+
+class Summary(NamedTuple):
+    """What ``run_automaton`` reports besides the trace and the events."""
+
+    termination: int  # R_*: the reason of the terminal event
+    steps: int
+    switches: int
+    robot_path: float
+    part_path: float
+    t_final: float
+    pi_budget: float
+    evaluations: int
 
 
 # --------------------------------------------------------------------------------------
@@ -436,12 +482,7 @@ def _direction(mode, x, cg, m, P, G, R, rho_r, k2, k3, box, variant, grad, d):
 
 
 @njit(cache=True)
-def _segment(
-    mode, m, r, P, G, R, rho_r, box, k2, k3, variant, cg, th0,
-    h_init, h_min, h_max, atol, dtol, stall_window, stall_dist, mate_tol,
-    max_segment_steps, step0, t0, log_arc, log_rel, log_all,
-    trace, nt, stats,
-):
+def _segment(mode, m, r, P, G, R, rho_r, box, s, k2, k3, cg, th0, step0, t0, trace, nt, stats):
     """Integrate the normalised gradient flow x' = -grad F / |grad F| of one controller.
 
     Mate-part: x = r. Move-part: x = (r, theta), the metric (r, c_g theta). An embedded
@@ -456,9 +497,22 @@ def _segment(
     (for the carried part, whose centre moves at most sqrt(2) h, half over sqrt(2)), so no
     point of the motion reaches another body or a wall.
 
-    Mutates r, P (the carried part) and ``stats`` [robot path, part path, steps, t];
-    returns (cause, trace, nt).
+    ``s`` is the Settings; ``k2``/``k3`` are the exponents this segment uses (a retry or an
+    annealed k3 differs from the settings'). Mutates r, P (the carried part) and ``stats``
+    [robot path, part path, steps, t]; returns (cause, trace, nt).
     """
+    variant = s.variant
+    h_min = s.h_min
+    h_max = s.h_max
+    atol = s.atol
+    dtol = s.dtol
+    stall_window = s.stall_window
+    stall_dist = s.stall_dist
+    mate_tol = s.mate_tol
+    max_segment_steps = s.max_segment_steps
+    log_arc = s.log_arc
+    log_rel = s.log_rel
+    log_all = s.log_all
     x = np.empty(3)
     x[0] = r[0]
     x[1] = r[1]
@@ -470,7 +524,7 @@ def _segment(
     F, ok = _direction(mode, x, cg, m, P, G, R, rho_r, k2, k3, box, variant, grad, d)
     if not ok:
         return C_NO_GRADIENT, trace, nt
-    h = h_init
+    h = s.h_init
     step = step0
     t = t0
     nacc = 0
@@ -694,50 +748,27 @@ def select_part(rule: int, P: np.ndarray, G: np.ndarray, R: np.ndarray, r: np.nd
 
 @njit(cache=True)
 def run_automaton(
-    box: np.ndarray,
-    rho_r: float,
-    r0: np.ndarray,
-    R: np.ndarray,
-    P0: np.ndarray,
-    G: np.ndarray,
-    k1: float,
-    k2: float,
-    k3: float,
-    k3_anneal: float,
-    k3_clear: float,
-    k2_retry: float,
-    goal_tol: float,
-    mate_tol: float,
-    progress_min: float,
-    h_init: float,
-    h_min: float,
-    h_max: float,
-    atol: float,
-    dtol: float,
-    stall_window: int,
-    stall_dist: float,
-    switch_budget: int,
-    max_steps: int,
-    max_segment_steps: int,
-    variant: int,
-    rule: int,
-    log_arc: float,
-    log_rel: float,
-    log_all: bool,
-    pi_budget_switches: int,
+    box: np.ndarray, rho_r: float, r0: np.ndarray, R: np.ndarray, P0: np.ndarray, G: np.ndarray, s: Settings,
 ):
     """Run one assembly to termination.
 
-    Returns (trace, events, summary): trace rows are [step, t, mode, active, robot_x,
+    Returns (trace, events, Summary): trace rows are [step, t, mode, active, robot_x,
     robot_y, part_x/part_y for each part..., active potential, min clearance]; event rows
-    are [step, t, from_mode, to_mode, part, reason, cause]; summary is [termination reason,
-    steps, switches, robot path, part path, t, pi_budget, potential evaluations].
+    are [step, t, from_mode, to_mode, part, reason, cause] (pipeline.trajectory names both).
 
     Tabu rule (needed for termination: next-part depends on b alone, so a failed mate would
     be retried forever): a part whose mate failed, or whose move achieved nothing, is
     excluded until some part really moves; the part just moved is excluded likewise; when
     every part is excluded the game is at a fixed point.
     """
+    k1 = s.k1
+    k2 = s.k2
+    k3 = s.k3
+    k2_retry = s.k2_retry
+    k3_clear = s.k3_clear
+    goal_tol = s.goal_tol
+    variant = s.variant
+    rule = s.rule
     n = P0.shape[0]
     P = P0.copy()
     r = r0.copy()
@@ -757,17 +788,17 @@ def run_automaton(
     trace, nt = _log_state(trace, nt, 0, 0.0, MODE_NEXT, -1, r[0], r[1], P, logphi, cl)
     events, ne = _log_event(events, ne, 0, 0.0, MODE_NEXT, MODE_NEXT, -1, R_START, C_NONE)
     last_m = -1
-    k3c = k3 * k3_anneal
+    k3c = k3 * s.k3_anneal
     while True:
         # ---- next-part (S1): u = 0, pick the part of steepest descent of phi ----
-        if switches == pi_budget_switches and pi_budget < 0.0:
+        if switches == s.pi_budget_switches and pi_budget < 0.0:
             pi_budget = assembly_error(P, G)
         term = -1
         if max_part_error(P, G) <= goal_tol:
             term = R_ASSEMBLED
-        elif switches >= switch_budget:
+        elif switches >= s.switch_budget:
             term = R_SWITCH_BUDGET
-        elif step >= max_steps:
+        elif step >= s.max_steps:
             term = R_STEP_BUDGET
         logphi = selection_scores(P, G, R, k1, scores)
         if variant == VARIANT_BOUNDED:
@@ -794,11 +825,8 @@ def run_automaton(
         last_m = m
         events, ne = _log_event(events, ne, step, t, MODE_NEXT, MODE_MATE, m, R_SELECTED, C_NONE)
         # ---- mate-part (S2): descend phi_m with the robot ----
-        cause, trace, nt = _segment(
-            MODE_MATE, m, r, P, G, R, rho_r, box, k2, k3c, variant, 1.0, 0.0,
-            h_init, h_min, h_max, atol, dtol, stall_window, stall_dist, mate_tol,
-            max_segment_steps, step, t, log_arc, log_rel, log_all, trace, nt, stats,
-        )
+        cause, trace, nt = _segment(MODE_MATE, m, r, P, G, R, rho_r, box, s, k2, k3c, 1.0, 0.0, step, t,
+                                    trace, nt, stats)
         step = int(stats[2])
         t = stats[3]
         if cause != C_CONTACT and k2_retry != 1.0:
@@ -806,11 +834,8 @@ def run_automaton(
             # larger k2 flattens the obstacle terms relative to the goal (Rimon-Koditschek:
             # large enough k makes phi_m a navigation function), so try once more with it
             events, ne = _log_event(events, ne, step, t, MODE_MATE, MODE_MATE, m, R_MATE_RETRY, cause)
-            cause, trace, nt = _segment(
-                MODE_MATE, m, r, P, G, R, rho_r, box, k2 * k2_retry, k3c, variant, 1.0, 0.0,
-                h_init, h_min, h_max, atol, dtol, stall_window, stall_dist, mate_tol,
-                max_segment_steps, step, t, log_arc, log_rel, log_all, trace, nt, stats,
-            )
+            cause, trace, nt = _segment(MODE_MATE, m, r, P, G, R, rho_r, box, s, k2 * k2_retry, k3c, 1.0, 0.0,
+                                        step, t, trace, nt, stats)
             step = int(stats[2])
             t = stats[3]
         if cause != C_CONTACT:
@@ -827,15 +852,12 @@ def run_automaton(
         # goal-greedy when nothing stands between the part and its goal: the obstacle
         # terms of psi_m then only hold the part back, so weigh the goal more
         k3m = k3c * k3_clear if k3_clear != 1.0 and tow_path_clear(m, P, G, R) else k3c
-        cause, trace, nt = _segment(
-            MODE_MOVE, m, r, P, G, R, rho_r, box, k2, k3m, variant, cg, th,
-            h_init, h_min, h_max, atol, dtol, stall_window, stall_dist, mate_tol,
-            max_segment_steps, step, t, log_arc, log_rel, log_all, trace, nt, stats,
-        )
+        cause, trace, nt = _segment(MODE_MOVE, m, r, P, G, R, rho_r, box, s, k2, k3m, cg, th, step, t,
+                                    trace, nt, stats)
         step = int(stats[2])
         t = stats[3]
         moved = math.sqrt((P[m, 0] - sx) ** 2 + (P[m, 1] - sy) ** 2)
-        if moved > min(progress_min, 0.5 * err0):
+        if moved > min(s.progress_min, 0.5 * err0):
             tabu[:] = False
             tabu[m] = True
             events, ne = _log_event(events, ne, step, t, MODE_MOVE, MODE_NEXT, m, R_MOVE_BLOCKED, cause)
@@ -850,13 +872,5 @@ def run_automaton(
     trace, nt = _log_state(trace, nt, step, t, MODE_DONE, -1, r[0], r[1], P, logphi, cl)
     if pi_budget < 0.0:
         pi_budget = assembly_error(P, G)
-    summary = np.empty(8)
-    summary[0] = events[ne - 1, 5]
-    summary[1] = step
-    summary[2] = switches
-    summary[3] = stats[0]
-    summary[4] = stats[1]
-    summary[5] = t
-    summary[6] = pi_budget
-    summary[7] = stats[5]
+    summary = Summary(int(events[ne - 1, 5]), step, switches, stats[0], stats[1], t, pi_budget, int(stats[5]))
     return trace[:nt].copy(), events[:ne].copy(), summary

@@ -41,35 +41,35 @@ def base_packing(radii: np.ndarray, layout: str = "rows") -> np.ndarray:
     the others around it, the middle part enclosed once the ring is in place.
     """
     order = np.argsort(radii)[::-1]
-    rr = radii[order]
+    sorted_radii = radii[order]
     pos = np.zeros((len(radii), 2))
     if layout == "ring":
-        c = rr[0]
-        widths = [2 * math.asin(rr[k] / (c + rr[k])) for k in range(1, len(rr))]
+        c = sorted_radii[0]
+        widths = [2 * math.asin(sorted_radii[k] / (c + sorted_radii[k])) for k in range(1, len(sorted_radii))]
         spare = (2 * math.pi - sum(widths)) / len(widths)
         if spare < 0:
             raise InputError("ring packing: the parts do not fit around the largest one")
         ang = 0.0
-        for k in range(1, len(rr)):
+        for k in range(1, len(sorted_radii)):
             a0 = ang + widths[k - 1] / 2
-            pos[k] = (c + rr[k]) * np.array([math.cos(a0), math.sin(a0)])
+            pos[k] = (c + sorted_radii[k]) * np.array([math.cos(a0), math.sin(a0)])
             ang += widths[k - 1] + spare
     elif layout == "rows":
         # first row left to right, touching; then each disk of the second row nestles
         # below two neighbours of the first row (or below the last placed disk)
-        n = len(rr)
+        n = len(sorted_radii)
         top = (n + 1) // 2
         for k in range(1, top):
-            pos[k] = pos[k - 1] + np.array([rr[k - 1] + rr[k], 0.0])
+            pos[k] = pos[k - 1] + np.array([sorted_radii[k - 1] + sorted_radii[k], 0.0])
         for j, k in enumerate(range(top, n)):
             if j + 1 < top:
-                pos[k] = _touching(pos[j], rr[j], pos[j + 1], rr[j + 1], rr[k], side=-1.0)
+                pos[k] = _touching(pos[j], sorted_radii[j], pos[j + 1], sorted_radii[j + 1], sorted_radii[k], side=-1.0)
             else:
-                pos[k] = _touching(pos[k - 1], rr[k - 1], pos[j], rr[j], rr[k], side=-1.0)
+                pos[k] = _touching(pos[k - 1], sorted_radii[k - 1], pos[j], sorted_radii[j], sorted_radii[k], side=-1.0)
         # the nestled disks may overlap their row neighbours; push them apart along the row
         for k in range(top + 1, n):
             prev = pos[k - 1]
-            need = rr[k - 1] + rr[k]
+            need = sorted_radii[k - 1] + sorted_radii[k]
             if np.linalg.norm(pos[k] - prev) < need:
                 pos[k, 0] = prev[0] + math.sqrt(max(need**2 - (pos[k, 1] - prev[1]) ** 2, 0.0))
     else:

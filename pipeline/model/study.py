@@ -109,13 +109,14 @@ class Study:
 
 @functools.cache
 def code_fingerprint() -> str:
-    """Hash of the source of every module that computes results (engine, baseline, model)."""
+    """Hash of the source of every module that computes results (engine, baseline, model, the
+    trajectory metrics and the method dispatch)."""
     root = Path(__file__).resolve().parents[1]
     h = hashlib.sha256()
-    for sub in ("engine", "baseline", "model"):
-        for f in sorted((root / sub).glob("*.py")):
-            h.update(f.name.encode())
-            h.update(f.read_bytes())
+    files = [f for sub in ("engine", "baseline", "model") for f in sorted((root / sub).glob("*.py"))]
+    for f in [*files, root / "trajectory.py", root / "solve.py"]:
+        h.update(f.name.encode())
+        h.update(f.read_bytes())
     return h.hexdigest()[:16]
 
 
@@ -174,9 +175,9 @@ def generated_study(data: dict[str, Any], overrides: dict[str, Any] | None = Non
     seed = gen["seed"]
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise InputError(f"generate.seed: expected a non-negative integer, got {seed!r}")
-    rr = gen.get("radius", [2.5, 5.0])
-    radius = (_number(rr[0], "generate.radius[0]"), _number(rr[1], "generate.radius[1]")) \
-        if isinstance(rr, list) and len(rr) == 2 else None
+    radius_range = gen.get("radius", [2.5, 5.0])
+    radius = (_number(radius_range[0], "generate.radius[0]"), _number(radius_range[1], "generate.radius[1]")) \
+        if isinstance(radius_range, list) and len(radius_range) == 2 else None
     if radius is None:
         raise InputError("generate.radius: expected [min, max]")
     fill = _number(gen.get("fill", 0.044), "generate.fill")

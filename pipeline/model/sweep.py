@@ -79,10 +79,10 @@ def sweep_study(
     runs: list[RunSpec] = []
     points = grid_points(grid)
     width = len(str(len(points) - 1))
-    for k, point in enumerate(points):
+    for index, point in enumerate(points):
         label = ",".join(f"{key}={_label(v)}" for key, v in point.items())
         for r in st.runs:
-            runs.append(replace(r, run_id=f"p{k:0{width}d}-{r.run_id}", params=r.params.replace(**point),
+            runs.append(replace(r, run_id=f"p{index:0{width}d}-{r.run_id}", params=r.params.replace(**point),
                                 point=label))
     sweep_name = name or f"{st.name}-sweep"
     spec = {"sweep": {"study": st.spec, "grid": grid, "seeds": seeds, "set": overrides or {}}}

@@ -28,19 +28,11 @@ Positions are float32 in Rerun; the float64 ground truth stays in Parquet.
 
 from __future__ import annotations
 
-import atexit
 import contextlib
 import dataclasses
-import os
-import shutil
-import socket
-import subprocess
-import tempfile
-import time
-from collections.abc import Callable, Mapping
+from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import Any
-from urllib.parse import quote
 
 import numpy as np
 import pandas as pd
@@ -48,11 +40,11 @@ import pyarrow as pa
 import rerun as rr
 import rerun.blueprint as rrb
 
-from pipeline.engine.simulate import MODES, RunResult
-from pipeline.errors import InputError
+from pipeline import io
 from pipeline.model.params import Params
 from pipeline.model.study import RunSpec
 from pipeline.sinks import tables
+from pipeline.trajectory import MODES, RunResult
 
 APPLICATION_ID = "disk_assembly"
 STEP = "step"
@@ -121,7 +113,7 @@ def blueprint(box: tuple[float, float, float, float] | None = None) -> rrb.Bluep
     )
 
 
-def _py(v: Any) -> Any:
+def python_value(v: Any) -> Any:
     """A plain Python scalar: runs.parquet read back gives numpy scalars, a fresh row Python ones."""
     return v.item() if isinstance(v, np.generic) else v
 
@@ -163,7 +155,7 @@ def _event_texts(ev: dict[str, np.ndarray]) -> tuple[list[str], list[str]]:
 
 def _log_content(rec: rr.RecordingStream, run: Mapping[str, Any], bodies: pd.DataFrame,
                  states: pd.DataFrame, events: pd.DataFrame) -> None:
-    run = {k: _py(v) for k, v in run.items()}
+    run = {k: python_value(v) for k, v in run.items()}
     is_robot = (bodies["body"] == "robot").to_numpy()
     n = int((~is_robot).sum())
     radii = bodies["radius"].to_numpy(np.float64)[~is_robot].astype(np.float32)
@@ -243,8 +235,8 @@ def _log_content(rec: rr.RecordingStream, run: Mapping[str, Any], bodies: pd.Dat
     moved[0] = False
     mrows = np.flatnonzero(moved.any(axis=1))
     if len(mrows):
-        r, i = np.nonzero(moved[mrows])
-        segs = np.stack([xy32[mrows[r] - 1, i], xy32[mrows[r], i]], axis=1)  # (segments, 2, 2)
+        mrow, mpart = np.nonzero(moved[mrows])
+        segs = np.stack([xy32[mrows[mrow] - 1, mpart], xy32[mrows[mrow], mpart]], axis=1)  # (segments, 2, 2)
         rec.send_columns("world/trails/parts", indexes=_index(steps[mrows], t[mrows]),
                          columns=rr.LineStrips2D.columns(strips=_strips(segs)).partition(moved[mrows].sum(axis=1)))
 
@@ -293,8 +285,7 @@ def build_recording(
         raise ValueError("build_recording: give a path, a viewer address, or both")
     rec = rr.RecordingStream(APPLICATION_ID, recording_id=recording_id(str(run["study"]), str(run["run_id"])))
     rec.set_log_time_enabled(False)  # no wall clock: the same tables give the same recording
-    tmp = tables._atomic_target(path) if path is not None else None
-    try:
+    with io.atomic_path(path) if path is not None else _no_file() as tmp:
         sinks: list[Any] = []
         if tmp is not None:
             sinks.append(rr.FileSink(tmp))
@@ -302,326 +293,15 @@ def build_recording(
             sinks.append(rr.GrpcSink(connect))
         rec.set_sinks(*sinks, default_blueprint=blueprint(_box(run)))
         _log_content(rec, run, bodies, states, events)
-        rec.disconnect()  # flush, write the footer and close the file
-        if tmp is not None:
-            os.replace(tmp, path)
-    finally:
-        if tmp is not None and tmp.exists():
-            with contextlib.suppress(OSError):
-                tmp.unlink()
+        rec.disconnect()  # flush, write the footer and close the file (then it is renamed)
+
+
+@contextlib.contextmanager
+def _no_file() -> Iterator[None]:
+    yield None
 
 
 def write_run_recording(spec: RunSpec, res: RunResult, path: Path | None, *, connect: str | None = None) -> None:
     """Stream a run just simulated: the same frames the tables get, through ``build_recording``."""
     build_recording(tables.run_row(spec, res), tables.bodies_frame(spec), tables.states_frame(spec, res),
                     tables.events_frame(spec, res), path, connect=connect)
-
-
-# ---------------------------------------------------------------------------- viewers
-#
-# The viewer is the `rerun` binary shipped in the rerun-sdk wheel. We start it ourselves,
-# rather than with rr.spawn, so its server listens on the address we choose (the binary's
-# default is 0.0.0.0, every interface).
-
-
-def viewer_executable() -> str:
-    """The `rerun` binary of the installed rerun-sdk (the same version as the SDK)."""
-    import rerun_cli
-
-    exe = Path(rerun_cli.__file__).parent / "rerun"
-    if exe.exists():
-        return str(exe)
-    found = shutil.which("rerun")
-    if found is None:
-        raise InputError("the Rerun viewer binary is missing: reinstall rerun-sdk")
-    return found
-
-
-def viewer_env() -> dict[str, str]:
-    # RERUN_APP_ONLY: the viewer is a tool here, skip its first-run analytics banner
-    return {**os.environ, "RERUN_APP_ONLY": "true"}
-
-
-def grpc_url(addr: str) -> str:
-    """``PORT``, ``HOST:PORT`` or a full ``rerun+http://HOST:PORT/proxy`` URL -> the URL."""
-    a = addr.strip()
-    if "://" in a:
-        if not a.startswith(("rerun://", "rerun+http://", "rerun+https://")) or not a.rstrip("/").endswith("/proxy"):
-            raise InputError(f"--connect {addr}: expected PORT, HOST:PORT or rerun+http://HOST:PORT/proxy")
-        return a
-    host, _, port = a.rpartition(":")
-    if not port.isdigit() or not 0 < int(port) < 65536:
-        raise InputError(f"--connect {addr}: expected PORT, HOST:PORT or rerun+http://HOST:PORT/proxy")
-    return f"rerun+http://{host or '127.0.0.1'}:{port}/proxy"
-
-
-def _host_port(url: str) -> tuple[str, int]:
-    netloc = url.split("://", 1)[1].split("/", 1)[0]
-    host, _, port = netloc.rpartition(":")
-    return host.strip("[]"), int(port) if port.isdigit() else 443
-
-
-def _listening(host: str, port: int, timeout: float = 0.5) -> bool:
-    try:
-        with socket.create_connection((host, port), timeout=timeout):
-            return True
-    except OSError:
-        return False
-
-
-def check_viewer(addr: str) -> str:
-    """The gRPC URL for ``--connect ADDR``, after checking something listens there."""
-    url = grpc_url(addr)
-    host, port = _host_port(url)
-    if not _listening(host, port, timeout=2.0):
-        raise InputError(f"--connect {addr}: nothing listens at {host}:{port} (start a viewer with `rerun`, "
-                         "or use --spawn / --serve-web)")
-    return url
-
-
-def connect_host(bind: str) -> str:
-    return "127.0.0.1" if bind in ("0.0.0.0", "", "::") else bind
-
-
-def start_viewer(*, web: bool, bind: str = "127.0.0.1", port: int = 9876, web_port: int = 9090,
-                 timeout: float = 30.0) -> tuple[subprocess.Popen[bytes] | None, str]:
-    """Start a native viewer (``web=False``) or a web-viewer server; return it and its gRPC URL.
-
-    A native viewer is detached: it stays open after the study. A web server is our child and
-    is stopped when this process exits (``serve_until_interrupted`` keeps it up until Ctrl-C).
-    If a native viewer already listens on ``port`` it is reused, as ``rr.spawn`` would.
-    """
-    host = connect_host(bind)
-    url = f"rerun+http://{host}:{port}/proxy"
-    if _listening(host, port):
-        if web:
-            raise InputError(f"--port {port}: already in use on {host}; pick another port")
-        return None, url
-    if not web and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
-        raise InputError("--spawn: no display (DISPLAY is not set); use --serve-web and open the printed URL, "
-                         "or record and use `disk-assembly view RUN --screenshot FILE.png`")
-    cmd = [viewer_executable(), "--bind", bind, "--port", str(port)]
-    cmd += ["--serve-web", "--web-viewer-port", str(web_port)] if web else ["--expect-data-soon"]
-    log = tempfile.TemporaryFile()
-    proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT,
-                            env=viewer_env(), start_new_session=not web)
-    deadline = time.monotonic() + timeout
-    while not _listening(host, port, timeout=0.2):
-        if proc.poll() is not None or time.monotonic() > deadline:
-            if proc.poll() is None:
-                proc.terminate()
-            log.seek(0)
-            lines = [ln for ln in log.read().decode(errors="replace").splitlines() if ln.strip()]
-            why = lines[-1].strip() if lines else f"exit status {proc.returncode}"
-            raise InputError(f"the Rerun viewer did not start: {why[:300]}")
-        time.sleep(0.1)
-    if web:
-        atexit.register(_stop, proc)
-    return proc, url
-
-
-def _stop(proc: subprocess.Popen[bytes]) -> None:
-    if proc.poll() is None:
-        proc.terminate()
-        try:
-            proc.wait(timeout=5)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-
-
-def web_viewer_url(grpc: str, web_port: int) -> str:
-    host, _ = _host_port(grpc)
-    return f"http://{host}:{web_port}/?url={quote(grpc, safe='')}"
-
-
-def serve_until_interrupted(proc: subprocess.Popen[bytes], grpc: str, say: Callable[[str], Any],
-                            web_port: int = 9090) -> None:
-    """Keep the web-viewer server (and the runs it buffers) up until Ctrl-C."""
-    say(f"still serving the web viewer at {web_viewer_url(grpc, web_port)}; press Ctrl-C to stop")
-    try:
-        proc.wait()
-    except KeyboardInterrupt:
-        pass
-    finally:
-        _stop(proc)
-
-
-# ---------------------------------------------------------------------------- the log stage
-
-_COLUMNS = {
-    "runs.parquet": {"run_id", "study", "goal_tol", "ws_xmin", "ws_xmax", "ws_ymin", "ws_ymax"},
-    "bodies.parquet": {"run_id", "body", "radius", "goal_x", "goal_y"},
-    "events.parquet": {"run_id", "step", "t", *EVENT_FIELDS},
-}
-_STATE_COLUMNS = {"step", "t", "mode", "active_part", "robot_x", "robot_y", "potential", "clearance"}
-
-
-@dataclasses.dataclass(frozen=True)
-class LogTask:
-    """One recording to rebuild: the run's rows from the study tables and where its states are."""
-
-    run_id: str
-    run: dict[str, Any]
-    bodies: pd.DataFrame
-    events: pd.DataFrame
-    states_path: Path
-    path: Path
-
-
-def _read(path: Path, what: str) -> pd.DataFrame:
-    df = tables.read_table(path)
-    missing = sorted(_COLUMNS.get(what, set()) - set(df.columns))
-    if missing:
-        raise InputError(f"{path}: not a {what} table of this project (no column {', '.join(missing)})")
-    return df
-
-
-def plan_log(study_dir: Path, run_ids: list[str] | None = None, out_dir: Path | None = None) -> list[LogTask]:
-    """The recordings ``disk-assembly log`` (re)builds, checked before any work starts.
-
-    Everything a run's recording needs is read here except its states table, which is read
-    by the worker that builds the recording.
-    """
-    if not study_dir.is_dir():
-        raise InputError(f"{study_dir}: no such study directory (run `disk-assembly simulate` first)")
-    runs = _read(study_dir / "runs.parquet", "runs.parquet")
-    bodies = _read(study_dir / "bodies.parquet", "bodies.parquet")
-    events_path = study_dir / "events.parquet"
-    events = _read(events_path, "events.parquet") if len(runs) else pd.DataFrame()
-    known = runs["run_id"].astype(str).tolist()
-    if run_ids:
-        bad = [r for r in run_ids if r not in set(known)]
-        if bad:
-            some = ", ".join(known[:5]) + (", ..." if len(known) > 5 else "")
-            raise InputError(f"--run {bad[0]}: no such run in {study_dir / 'runs.parquet'} ({some})")
-    chosen = run_ids or known
-    out = out_dir or study_dir / "recordings"
-    by_body = dict(tuple(bodies.groupby("run_id", sort=False)))
-    by_event = dict(tuple(events.groupby("run_id", sort=False))) if len(events) else {}
-    rows = runs.set_index(runs["run_id"].astype(str), drop=False)
-    tasks = []
-    for rid in chosen:
-        states_path = study_dir / "states" / f"{rid}.parquet"
-        if not states_path.exists():
-            raise InputError(f"{states_path}: missing; the study was simulated with --no-states, so there is "
-                             "nothing to record (simulate it again with --states)")
-        if rid not in by_body:
-            raise InputError(f"{study_dir / 'bodies.parquet'}: no bodies for run {rid}")
-        row = {k: _py(v) for k, v in rows.loc[rid].to_dict().items()}
-        ev = by_event.get(rid, events.iloc[:0]).reset_index(drop=True)
-        tasks.append(LogTask(rid, row, by_body[rid].reset_index(drop=True), ev, states_path, out / f"{rid}.rrd"))
-    return tasks
-
-
-def log_run(task: LogTask) -> str:
-    """Rebuild one recording from the tables (runs in a worker); returns the run id."""
-    states = tables.read_table(task.states_path)
-    n = int((task.bodies["body"] != "robot").sum())
-    need = _STATE_COLUMNS | {f"part{i}_{c}" for i in range(n) for c in "xy"}
-    missing = sorted(need - set(states.columns))
-    if missing:
-        raise InputError(f"{task.states_path}: not a states table of run {task.run_id} "
-                         f"(no column {', '.join(missing[:3])})")
-    build_recording(task.run, task.bodies, states, task.events, task.path)
-    return task.run_id
-
-
-def clean_partial_recordings(directory: Path) -> None:
-    """Remove temporary files left by recordings that were cut off (a crash or kill)."""
-    if directory.is_dir():
-        for tmp in directory.glob(".*.tmp"):
-            tmp.unlink(missing_ok=True)
-
-
-# ---------------------------------------------------------------------------- opening recordings
-
-
-def resolve_recording(target: Path, run_id: str | None = None) -> Path:
-    """A recording from ``RUN.rrd``, ``STUDY_DIR --run RUN_ID`` or ``STUDY_DIR/RUN_ID``; checked readable."""
-    if target.is_file():
-        if run_id is not None:
-            raise InputError(f"--run {run_id}: not needed with a recording file ({target})")
-        path = target
-    elif target.suffix == ".rrd":
-        in_study = target.parent.name == "recordings"
-        hint = f"disk-assembly log {target.parent.parent}" if in_study else "disk-assembly log STUDY_DIR"
-        raise InputError(f"{target}: missing (make it with `{hint}`)")
-    else:
-        study_dir, rid = (target, run_id) if target.is_dir() else (target.parent, target.name)
-        if not (study_dir / "runs.parquet").exists() and not (study_dir / "recordings").is_dir():
-            raise InputError(f"{target}: no such recording or study directory")
-        have = sorted(p.stem for p in (study_dir / "recordings").glob("*.rrd"))
-        if rid is None:
-            if len(have) != 1:
-                some = ", ".join(have[:5]) + (", ..." if len(have) > 5 else "")
-                raise InputError(f"{target}: a study directory; choose a run with --run RUN_ID"
-                                 + (f" ({some})" if have else " (it has no recordings yet)"))
-            rid = have[0]
-        path = study_dir / "recordings" / f"{rid}.rrd"
-        if not path.exists():
-            known = set()
-            if (study_dir / "runs.parquet").exists():
-                known = set(tables.read_table(study_dir / "runs.parquet")["run_id"].astype(str))
-            if known and rid not in known:
-                raise InputError(f"{rid}: no such run in {study_dir}")
-            raise InputError(f"{path}: missing; make it with `disk-assembly log {study_dir} --run {rid}`")
-    check_recording(path)
-    return path
-
-
-def check_recording(path: Path) -> None:
-    """One line instead of a viewer error window when the file is not a (whole) recording."""
-    from rerun.chunk import RrdReader
-
-    with path.open("rb") as f:
-        magic = f.read(4)
-    if magic not in (b"RRF2", b"RRF0", b"RRIS"):
-        raise InputError(f"{path}: not a Rerun recording")
-    try:
-        import warnings
-
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            found = RrdReader(path).recordings()
-    except Exception as exc:  # noqa: BLE001 - any reader failure means a damaged file
-        raise InputError(f"{path}: not a readable Rerun recording ({str(exc).splitlines()[0]})") from None
-    if not found:
-        raise InputError(f"{path}: holds no recording")
-
-
-def screenshot(recording: Path, png: Path, *, size: tuple[int, int] = (1600, 900), timeout: float = 180.0) -> None:
-    """Render ``recording`` headless to ``png`` with the shipped viewer under Xvfb (software GL).
-
-    The default blueprint follows the newest data, so the shot shows the end of the run. The
-    virtual screen is wider than the window so the pointer (at the screen centre) does not
-    hover over a view. Written atomically like every other output.
-    """
-    xvfb = shutil.which("xvfb-run")
-    if xvfb is None:
-        raise InputError("--screenshot needs xvfb-run (a virtual X display): install it, e.g. `apt-get install "
-                         "xvfb xauth mesa-vulkan-drivers libgl1-mesa-dri libegl1 libvulkan1`")
-    w, h = size
-    png.parent.mkdir(parents=True, exist_ok=True)
-    fd, name = tempfile.mkstemp(prefix=f".{png.stem}.", suffix=".tmp.png", dir=png.parent)
-    os.close(fd)
-    tmp = Path(name)
-    tmp.unlink()
-    try:
-        with tempfile.TemporaryDirectory(prefix="rerun-xdg-") as xdg:
-            env = {**viewer_env(), "RUST_LOG": "error", "XDG_RUNTIME_DIR": xdg}  # RUST_LOG: no warning toasts
-            # --new: a viewer already listening on the default port would otherwise be handed the
-            # file, and this one would exit without a screenshot
-            cmd = [xvfb, "-a", "-s", f"-screen 0 {2 * w + 200}x{h + 100}x24", viewer_executable(),
-                   "--bind", "127.0.0.1", "--new", "--screenshot-to", str(tmp), "--window-size", f"{w}x{h}",
-                   str(recording)]
-            try:
-                proc = subprocess.run(cmd, env=env, stdin=subprocess.DEVNULL, capture_output=True, timeout=timeout)
-            except subprocess.TimeoutExpired:
-                raise InputError(f"--screenshot: the viewer took more than {timeout:.0f} s") from None
-        if proc.returncode != 0 or not tmp.exists() or tmp.stat().st_size == 0:
-            lines = [ln for ln in proc.stderr.decode(errors="replace").splitlines() if ln.strip()]
-            why = lines[-1].strip() if lines else f"exit status {proc.returncode}"
-            raise InputError(f"--screenshot: the viewer could not render {recording}: {why[:300]}")
-        os.replace(tmp, png)
-    finally:
-        tmp.unlink(missing_ok=True)

@@ -8,24 +8,18 @@ Per study directory ``runs/<study>/``:
 - ``states/<run_id>.parquet``: the logged states of one run (the folder reads as one
   dataset: ``pd.read_parquet("states")``).
 
-All files are written atomically (temporary name, then rename), so a reader never sees a
-half-written table under its final name.
+All files are written atomically (:mod:`pipeline.io`), so a reader never sees a half-written
+table under its final name.
 """
 
 from __future__ import annotations
 
-import os
-import tempfile
-from pathlib import Path
-
 import numpy as np
 import pandas as pd
-import pyarrow as pa
-import pyarrow.parquet as pq
 
-from pipeline.engine.simulate import CAUSES, MODES, REASONS, RunResult, trace_columns
 from pipeline.model.generator import goal_density
 from pipeline.model.study import RunSpec
+from pipeline.trajectory import CAUSES, MODES, REASONS, RunResult, event_columns, state_columns
 
 MODE_TYPE = pd.CategoricalDtype(list(MODES))
 REASON_TYPE = pd.CategoricalDtype(list(REASONS))
@@ -57,8 +51,8 @@ def run_row(spec: RunSpec, res: RunResult) -> dict:
         "part_path": res.part_path,
         "initial_error": float(np.linalg.norm(p.starts - p.goals)),
         "t_final": res.t_final,
-        "min_clearance": float(res.trace[:, -1].min()),
-        "states_rows": int(res.trace.shape[0]),
+        "min_clearance": float(res.states.clearance.min()),
+        "states_rows": res.states.rows,
     }
     row.update(spec.params.as_dict())
     row.update({
@@ -84,82 +78,24 @@ def bodies_frame(spec: RunSpec) -> pd.DataFrame:
 
 
 def events_frame(spec: RunSpec, res: RunResult) -> pd.DataFrame:
-    ev = res.events
+    ev = event_columns(res.events)
     return pd.DataFrame({
         "run_id": spec.run_id,
-        "step": ev[:, 0].astype(np.int64),
-        "t": ev[:, 1],
-        "from_mode": pd.Categorical.from_codes(ev[:, 2].astype(int), dtype=MODE_TYPE),
-        "to_mode": pd.Categorical.from_codes(ev[:, 3].astype(int), dtype=MODE_TYPE),
-        "part": ev[:, 4].astype(np.int64),
-        "reason": pd.Categorical.from_codes(ev[:, 5].astype(int), dtype=REASON_TYPE),
-        "cause": pd.Categorical.from_codes(ev[:, 6].astype(int), dtype=CAUSE_TYPE),
+        "step": ev["step"].astype(np.int64),
+        "t": ev["t"],
+        "from_mode": pd.Categorical.from_codes(ev["from_mode"].astype(int), dtype=MODE_TYPE),
+        "to_mode": pd.Categorical.from_codes(ev["to_mode"].astype(int), dtype=MODE_TYPE),
+        "part": ev["part"].astype(np.int64),
+        "reason": pd.Categorical.from_codes(ev["reason"].astype(int), dtype=REASON_TYPE),
+        "cause": pd.Categorical.from_codes(ev["cause"].astype(int), dtype=CAUSE_TYPE),
     })
 
 
 def states_frame(spec: RunSpec, res: RunResult) -> pd.DataFrame:
-    cols = trace_columns(spec.problem.n_parts)
-    tr = res.trace
-    df = pd.DataFrame(tr, columns=cols)
+    cols = state_columns(spec.problem.n_parts)
+    df = pd.DataFrame(res.trace, columns=cols[1:])
     df.insert(0, "run_id", spec.run_id)
     df["step"] = df["step"].astype(np.int64)
-    df["mode"] = pd.Categorical.from_codes(tr[:, 2].astype(int), dtype=MODE_TYPE)
+    df["mode"] = pd.Categorical.from_codes(res.states.mode.astype(int), dtype=MODE_TYPE)
     df["active_part"] = df["active_part"].astype(np.int64)
     return df
-
-
-# ---------------------------------------------------------------------------- writing
-
-
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
-
-
-def _atomic_target(path: Path) -> Path:
-    """A temporary file beside ``path`` with the permissions a plain open() would give
-    (mkstemp makes it owner-only)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.fchmod(fd, 0o666 & ~_umask())
-    os.close(fd)
-    return Path(tmp)
-
-
-def write_parquet(df: pd.DataFrame, path: Path) -> None:
-    """Write atomically: a crash leaves the old file or none, never half a file."""
-    tmp = _atomic_target(path)
-    try:
-        table = pa.Table.from_pandas(df, preserve_index=False)
-        pq.write_table(table, tmp, compression="zstd")
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
-
-
-def write_bytes(content: bytes, path: Path) -> None:
-    tmp = _atomic_target(path)
-    try:
-        tmp.write_bytes(content)
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
-
-
-def write_text(text: str, path: Path) -> None:
-    write_bytes(text.encode("utf-8"), path)
-
-
-def read_table(path: Path) -> pd.DataFrame:
-    """Read a table, turning a missing or corrupt file into a one-line InputError."""
-    from pipeline.errors import InputError
-
-    if not path.exists():
-        raise InputError(f"{path}: missing (run `disk-assembly simulate` first)")
-    try:
-        return pd.read_parquet(path)
-    except (OSError, pa.ArrowException, ValueError) as exc:
-        raise InputError(f"{path}: not a readable Parquet table ({str(exc).splitlines()[0]})") from None

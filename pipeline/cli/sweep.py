@@ -7,11 +7,23 @@ from typing import Annotated
 
 import typer
 
-from pipeline.cli import app, err, out, user_errors
+from pipeline.cli.common import (
+    ExecutorOpt,
+    FreshOpt,
+    JobsOpt,
+    QuietOpt,
+    RetriesOpt,
+    SchedulerOpt,
+    SharedDirOpt,
+    err,
+    out,
+    overrides,
+    user_errors,
+    workers_share_output,
+)
 from pipeline.errors import InputError
 
 
-@app.command()
 @user_errors
 def sweep(
     study: Annotated[str, typer.Option("--study", "-s", help="Built-in study name or a study file.")] = "paper",
@@ -20,15 +32,15 @@ def sweep(
     seeds: Annotated[int | None, typer.Option("--seeds", min=1, help="Starting configurations per goal \\[default: the study's].")] = None,
     sets: Annotated[list[str] | None, typer.Option("--set", help="Fixed override for every point, KEY=VALUE (repeatable).")] = None,
     out_dir: Annotated[Path | None, typer.Option("--out", "-o", help="Output directory \\[default: runs/<study>-sweep].")] = None,
-    executor: Annotated[str, typer.Option("--executor", "-e", help="local (process pool) or dask.")] = "local",
-    scheduler: Annotated[str | None, typer.Option("--scheduler", help="Dask scheduler address, e.g. tcp://HOST:8786 \\[default: start a local cluster].")] = None,
-    shared_dir: Annotated[bool, typer.Option("--shared-dir", help="Dask workers can write to --out themselves (a shared file system); otherwise they return their files to this process.")] = False,
-    jobs: Annotated[int | None, typer.Option("--jobs", "-j", min=1, help="Local worker processes \\[default: all cores].")] = None,
-    retries: Annotated[int, typer.Option("--retries", min=0, help="Times a run is retried when it fails or its worker dies.")] = 3,
-    fresh: Annotated[bool, typer.Option("--fresh", help="Discard earlier results in the output directory.")] = False,
+    executor: ExecutorOpt = "local",
+    scheduler: SchedulerOpt = None,
+    shared_dir: SharedDirOpt = False,
+    jobs: JobsOpt = None,
+    retries: RetriesOpt = 3,
+    fresh: FreshOpt = False,
     states: Annotated[bool, typer.Option("--states/--no-states", help="Write the per-step states tables.")] = False,
     record: Annotated[bool, typer.Option("--record/--no-record", help="Write a Rerun recording per run (needs no --states; `disk-assembly log` can make them later from states tables).")] = False,
-    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar or summary.")] = False,
+    quiet: QuietOpt = False,
 ) -> None:
     """Run a study at every point of a parameter grid into [bold]one[/bold] set of tables.
 
@@ -37,11 +49,9 @@ def sweep(
     The states tables and recordings are off by default (sweeps are large); use --states and
     --record to keep them, e.g. to replay a policy and the planner side by side.
     """
-    from pipeline.cli import _overrides
-    from pipeline.executors import make_executor
+    from pipeline.cli.progress import make_executor, run_with_progress
     from pipeline.model.sweep import load_sweep, parse_grid_option, sweep_study
-    from pipeline.progress import run_with_progress
-    from pipeline.runner import Outputs
+    from pipeline.run.runner import Outputs
 
     if sweep_file is not None:
         if grid:
@@ -54,13 +64,13 @@ def sweep(
             if key in parsed:
                 raise InputError(f"--grid {key}: given twice")
             parsed[key] = values
-        st = sweep_study(study, parsed, seeds, _overrides(sets))
+        st = sweep_study(study, parsed, seeds, overrides(sets))
     target = out_dir or Path("runs") / st.name
     ex = make_executor(executor, scheduler, jobs, len(st.runs), retries)
     if record:
         from pipeline.sinks import recording  # noqa: F401 - imported before the workers fork
     outputs = Outputs(target, states=states, record=record,
-                      shared=executor != "dask" or scheduler is None or shared_dir)
+                      shared=workers_share_output(executor, scheduler, shared_dir))
     result = run_with_progress(st, outputs, ex, fresh=fresh, quiet=quiet, err=err)
     if not quiet:
         _print_points(result.runs, f"{st.name}: {len(result.runs)} runs ({result.computed} simulated, "

@@ -1,4 +1,4 @@
-"""Running a study with a progress bar and a summary: shared by `simulate` and `sweep`."""
+"""Running a study with a progress bar: shared by `simulate` and `sweep`."""
 
 from __future__ import annotations
 
@@ -9,9 +9,15 @@ from rich.console import Console
 from rich.markup import escape
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
-from pipeline.executors import Executor
 from pipeline.model.study import Study
-from pipeline.runner import Outputs, StudyOutcome, run_study
+from pipeline.run import executors
+from pipeline.run.executors import Executor
+from pipeline.run.runner import Outputs, StudyOutcome, run_study, warm_up
+
+
+def make_executor(kind: str, scheduler: str | None, jobs: int | None, n_runs: int, retries: int) -> Executor:
+    """The executor the options ask for; local work starts with the kernels compiled (warm_up)."""
+    return executors.make_executor(kind, scheduler, jobs, n_runs, retries, initializer=warm_up)
 
 
 def run_with_progress(study: Study, outputs: Outputs, executor: Executor, *, fresh: bool, quiet: bool,

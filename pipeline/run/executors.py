@@ -14,6 +14,8 @@ from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from typing import Any, Protocol
 
+from pipeline.errors import InputError
+
 
 class Executor(Protocol):
     def run(self, fn: Callable[[Any], Any], items: Iterable[Any]) -> Iterator[tuple[Any, Any, BaseException | None]]:
@@ -34,7 +36,7 @@ def _ignore_sigint() -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
-def _interrupted(exc: BaseException) -> bool:
+def _interrupted(exc: BaseException | None) -> bool:
     """Whether ``exc`` is a Ctrl-C in disguise: one landing inside a compiled kernel comes
     out as a SystemError whose cause chain holds the KeyboardInterrupt."""
     seen = set()
@@ -120,16 +122,12 @@ class DaskExecutor:
             import dask
             from distributed import Client, LocalCluster
         except ImportError:
-            from pipeline.errors import InputError
-
             raise InputError("--executor dask: install the dask extra (pip install 'disk-assembly[dask]')") from None
         dask.config.set({"distributed.scheduler.allowed-failures": self.retries})
         if self.address:
             try:
                 return Client(self.address, timeout="10s"), None
             except OSError as exc:
-                from pipeline.errors import InputError
-
                 raise InputError(f"--scheduler {self.address}: cannot connect ({exc})") from None
         cluster = LocalCluster(n_workers=self.jobs, threads_per_worker=1, processes=True,
                                host="127.0.0.1", dashboard_address=None)
@@ -160,19 +158,20 @@ EXECUTORS = ("local", "dask")
 
 
 def make_executor(kind: str, scheduler: str | None = None, jobs: int | None = None, n_runs: int = 2,
-                  retries: int = 3) -> Executor:
-    """The executor a command line asks for (``local`` runs one run inline)."""
-    from pipeline.errors import InputError
+                  retries: int = 3, initializer: Callable[[], None] | None = None) -> Executor:
+    """The executor a command line asks for (``local`` runs one run inline).
 
+    ``initializer`` runs once in this process before local work starts (the runner's kernel
+    warm-up: forked workers then start with the compiled code in memory).
+    """
     if kind not in EXECUTORS:
         raise InputError(f"--executor {kind}: expected one of {', '.join(EXECUTORS)}")
     if scheduler and kind != "dask":
         raise InputError("--scheduler: only with --executor dask")
     if kind == "dask":
         return DaskExecutor(scheduler, jobs, retries)
-    from pipeline.runner import warm_up
-
     if n_runs <= 1 or jobs == 1:
-        warm_up()
+        if initializer is not None:
+            initializer()
         return InlineExecutor()
-    return LocalExecutor(jobs, warm_up)
+    return LocalExecutor(jobs, initializer)

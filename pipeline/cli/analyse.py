@@ -3,17 +3,16 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated, Any
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 
-from pipeline.cli import app, err, out, user_errors
+from pipeline.cli.common import err, mean_std, out, user_errors
 
 if TYPE_CHECKING:
     from pipeline.analysis.report import Analysis
 
 
-@app.command()
 @user_errors
 def analyse(
     study_dir: Annotated[Path, typer.Argument(help="A study directory written by `simulate`, e.g. runs/paper.")],
@@ -50,13 +49,11 @@ def _print(result: Analysis) -> None:
                   title_justify="left")
     for col in ("goal", "log10 β", "assembled (95 % CI)", "npl", "rpl", "switches", "pi", "pi@3/part"):
         table.add_column(col, justify="right")
-    def ms(r: Any, m: str, fmt: str = ".3g") -> str:
-        return f"{r[m + '_mean']:{fmt}} ± {r[m + '_std']:.2g}"
-
     for _, r in s.iterrows():
         table.add_row(str(r["goal"]), f"{r['log10_beta']:.2f}",
                       f"{r['assembled']}/{r['runs']} ({100 * r['success_lo']:.0f}-{100 * r['success_hi']:.0f} %)",
-                      ms(r, "npl"), ms(r, "rpl"), ms(r, "switches"), ms(r, "pi", ".2g"), ms(r, "pi_budget"))
+                      mean_std(r, "npl"), mean_std(r, "rpl"), mean_std(r, "switches"), mean_std(r, "pi", ".2g"),
+                      mean_std(r, "pi_budget"))
     out.print(table)
     terms = [c for c in s.columns if c.startswith("term_") and c != "term_assembled"]
     why = [f"{r['goal']}: " + ", ".join(f"{c[5:]} {r[c]}" for c in terms if r[c]) for _, r in s.iterrows()

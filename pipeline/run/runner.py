@@ -29,11 +29,13 @@ from typing import Any
 
 import pandas as pd
 
-from pipeline.engine.simulate import simulate
+from pipeline import io
 from pipeline.errors import InputError
-from pipeline.executors import Executor, InlineExecutor
 from pipeline.model.study import RunSpec, Study
+from pipeline.run.executors import Executor, InlineExecutor
+from pipeline.run.lock import writer_lock
 from pipeline.sinks import tables
+from pipeline.solve import solve
 
 FORMAT_VERSION = 1
 
@@ -82,8 +84,8 @@ def warm_up() -> None:
 
     prob = Problem(np.array([0, 20, 0, 20.0]), 1.0, np.array([3.0, 17.0]), np.array([1.0]),
                    np.array([[10.0, 10.0]]), np.array([[12.0, 10.0]]))
-    simulate(prob, Params(switch_budget=2))
-    simulate(prob, Params(switch_budget=2, variant="printed"))
+    solve(prob, Params(switch_budget=2))
+    solve(prob, Params(switch_budget=2, variant="printed"))
 
 
 def execute_run(task: tuple[RunSpec, Outputs]) -> dict[str, Any]:
@@ -100,10 +102,10 @@ def execute_run(task: tuple[RunSpec, Outputs]) -> dict[str, Any]:
                             for p in Path(scratch).rglob("*") if p.is_file()}
             return rec
     t0 = time.perf_counter()
-    res = simulate(spec.problem, spec.params)
+    res = solve(spec.problem, spec.params)
     compute_s = time.perf_counter() - t0
     if out.states:
-        tables.write_parquet(tables.states_frame(spec, res), out.states_dir / f"{spec.run_id}.parquet")
+        io.write_parquet(tables.states_frame(spec, res), out.states_dir / f"{spec.run_id}.parquet")
     if out.record or out.live:
         from pipeline.sinks.recording import write_run_recording
 
@@ -125,7 +127,7 @@ def _checkpoint_path(out: Outputs, run_id: str) -> Path:
 
 def _write_checkpoint(out: Outputs, fingerprint: str, record: dict[str, Any]) -> None:
     blob = {"fingerprint": fingerprint, **record}
-    tables.write_text(json.dumps(blob, allow_nan=True), _checkpoint_path(out, record["run"]["run_id"]))
+    io.write_text(json.dumps(blob, allow_nan=True), _checkpoint_path(out, record["run"]["run_id"]))
 
 
 def _read_checkpoint(path: Path, fingerprint: str) -> dict[str, Any] | None:
@@ -134,12 +136,6 @@ def _read_checkpoint(path: Path, fingerprint: str) -> dict[str, Any] | None:
     except (OSError, ValueError):
         return None  # unreadable: redo the run
     return blob if blob.get("fingerprint") == fingerprint else None
-
-
-def _clean_partial_files(directory: Path) -> None:
-    """Remove the temporary files of writes that were cut off."""
-    for tmp in directory.rglob(".*.tmp"):
-        tmp.unlink(missing_ok=True)
 
 
 def prepare_directory(study: Study, out: Outputs, fresh: bool) -> None:
@@ -164,9 +160,9 @@ def prepare_directory(study: Study, out: Outputs, fresh: bool) -> None:
                 "directory, or --fresh to replace them"
             )
     d.mkdir(parents=True, exist_ok=True)
-    _clean_partial_files(d)
+    io.clean_partial_files(d)
     if not meta.exists():
-        tables.write_text(json.dumps({"format": FORMAT_VERSION, "fingerprint": fp, **study.resolved()},
+        io.write_text(json.dumps({"format": FORMAT_VERSION, "fingerprint": fp, **study.resolved()},
                                      indent=1), meta)
 
 
@@ -180,9 +176,15 @@ def run_study(
 ) -> StudyOutcome:
     """Run every unfinished run of ``study`` and (re)build the study's tables.
 
-    ``on_progress(run_id, run_row, reused)`` is called once per run as it finishes.
+    ``on_progress(run_id, run_row, reused)`` is called once per run as it finishes. Holds the
+    directory's writer lock throughout (:mod:`pipeline.run.lock`): a second writer fails at once.
     """
-    executor = executor or InlineExecutor()
+    with writer_lock(out.directory):
+        return _run_study(study, out, executor or InlineExecutor(), fresh, on_progress)
+
+
+def _run_study(study: Study, out: Outputs, executor: Executor, fresh: bool,
+               on_progress: Callable[[str, dict[str, Any] | None, bool], None] | None) -> StudyOutcome:
     prepare_directory(study, out, fresh)
     fp = study.fingerprint()
     records: dict[str, dict[str, Any]] = {}
@@ -206,7 +208,7 @@ def run_study(
                 on_progress(spec.run_id, None, False)
             continue
         for rel, content in rec.pop("files", {}).items():
-            tables.write_bytes(content, out.directory / rel)
+            io.write_bytes(content, out.directory / rel)
         _write_checkpoint(out, fp, rec)
         # through JSON as a resumed run would be: the same types either way, so resumed
         # and uninterrupted studies give the same tables
@@ -230,8 +232,8 @@ def build_tables(study: Study, out: Outputs, records: dict[str, dict[str, Any]])
                          ("reason", tables.REASON_TYPE), ("cause", tables.CAUSE_TYPE)):
             events[c] = events[c].astype(dtype)
     timings = pd.DataFrame({"run_id": order, "compute_s": [records[i]["compute_s"] for i in order]})
-    tables.write_parquet(runs, out.directory / "runs.parquet")
-    tables.write_parquet(bodies, out.directory / "bodies.parquet")
-    tables.write_parquet(events, out.directory / "events.parquet")
-    tables.write_parquet(timings, out.directory / "timings.parquet")
+    io.write_parquet(runs, out.directory / "runs.parquet")
+    io.write_parquet(bodies, out.directory / "bodies.parquet")
+    io.write_parquet(events, out.directory / "events.parquet")
+    io.write_parquet(timings, out.directory / "timings.parquet")
     return runs

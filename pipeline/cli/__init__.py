@@ -1,0 +1,32 @@
+"""Command line: ``disk-assembly simulate | sweep | log | view | analyse | policies | studies``.
+
+Thin on purpose: each command module parses, calls the package, reports; this module only
+assembles them into one typer app. Errors a user can cause arrive as InputError and leave
+as one line on stderr with exit status 2 (:func:`pipeline.cli.common.user_errors`).
+"""
+
+from __future__ import annotations
+
+import typer
+
+from pipeline.cli import analyse, info, log, simulate, sweep, view
+
+app = typer.Typer(
+    help="Reactive assembly of disk parts by a disk robot (Bozma & Koditschek 1995): "
+    "simulate studies, record them for the Rerun viewer, analyse them.",
+    no_args_is_help=True,
+    rich_markup_mode="rich",
+    pretty_exceptions_show_locals=False,
+    add_completion=False,
+)
+app.command()(simulate.simulate)
+app.command()(sweep.sweep)
+app.command()(log.log)
+app.command()(view.view)
+app.command()(analyse.analyse)
+app.command()(info.policies)
+app.command()(info.studies)
+
+
+def main() -> None:  # pragma: no cover - the console script
+    app()

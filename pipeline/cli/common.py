@@ -1,0 +1,70 @@
+"""What the commands share: the consoles, the one-line error boundary, option types, rendering."""
+
+from __future__ import annotations
+
+import functools
+import sys
+from collections.abc import Callable
+from typing import Annotated, Any, TypeVar
+
+import typer
+from rich.console import Console
+from rich.markup import escape
+
+from pipeline.errors import InputError
+
+err = Console(stderr=True)
+out = Console(width=None if sys.stdout.isatty() else 120)  # logs and CI: no wrapped tables
+
+F = TypeVar("F", bound=Callable[..., Any])
+
+
+def user_errors(fn: F) -> F:
+    """Turn InputError into a one-line message and exit status 2 (never a traceback)."""
+
+    @functools.wraps(fn)
+    def wrapper(*args: Any, **kwargs: Any) -> Any:
+        try:
+            return fn(*args, **kwargs)
+        except InputError as exc:
+            err.print(f"[bold red]error:[/] {escape(str(exc))}", highlight=False, soft_wrap=True)
+            raise typer.Exit(2) from None
+
+    return wrapper  # type: ignore[return-value]
+
+
+def overrides(sets: list[str] | None) -> dict[str, Any]:
+    """``--set KEY=VALUE`` options as typed parameter changes."""
+    from pipeline.model.params import parse_override
+
+    return dict(parse_override(s) for s in sets or [])
+
+
+def mean_std(row: Any, metric: str, fmt: str = ".3g") -> str:
+    """``mean ± std`` of a summary row's ``<metric>_mean`` and ``<metric>_std``."""
+    return f"{row[metric + '_mean']:{fmt}} ± {row[metric + '_std']:.2g}"
+
+
+# ---------------------------------------------------------------- options shared by simulate and sweep
+
+_EX = "Executor"
+ExecutorOpt = Annotated[str, typer.Option("--executor", "-e", help="local (process pool) or dask.", rich_help_panel=_EX)]
+SchedulerOpt = Annotated[str | None, typer.Option(
+    "--scheduler", help="Dask scheduler address, e.g. tcp://HOST:8786 \\[default: start a local cluster].",
+    rich_help_panel=_EX)]
+SharedDirOpt = Annotated[bool, typer.Option(
+    "--shared-dir", help="Dask workers can write to --out themselves (a shared file system); otherwise they "
+    "return their files to this process.", rich_help_panel=_EX)]
+JobsOpt = Annotated[int | None, typer.Option("--jobs", "-j", min=1, help="Worker processes \\[default: all cores].",
+                                             rich_help_panel=_EX)]
+RetriesOpt = Annotated[int, typer.Option("--retries", min=0, help="Times a run is retried when it fails or its "
+                                         "worker dies.", rich_help_panel=_EX)]
+SetOpt = Annotated[list[str] | None, typer.Option(
+    "--set", help="Override a parameter, KEY=VALUE (repeatable), e.g. --set k3=32.")]
+FreshOpt = Annotated[bool, typer.Option("--fresh", help="Discard earlier results in the output directory.")]
+QuietOpt = Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar or summary.")]
+
+
+def workers_share_output(executor: str, scheduler: str | None, shared_dir: bool) -> bool:
+    """Whether the workers can write under --out themselves (anything but a remote Dask cluster)."""
+    return executor != "dask" or scheduler is None or shared_dir

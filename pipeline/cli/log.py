@@ -1,0 +1,80 @@
+"""``log``: (re)build a study's recordings from its tables (see pipeline.sinks.logstage)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import TYPE_CHECKING, Annotated
+
+import typer
+from rich.markup import escape
+
+from pipeline.cli.common import JobsOpt, QuietOpt, err, user_errors
+from pipeline.errors import InputError
+
+if TYPE_CHECKING:
+    from pipeline.sinks.logstage import LogTask
+
+
+@user_errors
+def log(
+    study_dir: Annotated[Path, typer.Argument(help="A study directory written by `simulate`, e.g. runs/paper.")],
+    run_ids: Annotated[list[str] | None, typer.Option("--run", help="Only these runs (repeatable).")] = None,
+    jobs: JobsOpt = None,
+    quiet: QuietOpt = False,
+) -> None:
+    """(Re)build the Rerun recordings of a study from its Parquet tables, without simulating again.
+
+    Writes [bold]STUDY_DIR/recordings/<run_id>.rrd[/bold] from runs.parquet, bodies.parquet,
+    events.parquet and states/<run_id>.parquet: for studies simulated with --no-record, or to
+    apply a changed layout. The content is the same as that of the recordings `simulate`
+    streams (both go through one builder). Needs the states tables (not --no-states).
+    """
+    from pipeline.run.lock import writer_lock
+    from pipeline.sinks import logstage
+
+    tasks = logstage.plan_log(study_dir, run_ids)
+    if not tasks:
+        raise InputError(f"{study_dir / 'runs.parquet'}: no runs to record")
+    with writer_lock(study_dir, "log"):
+        failed, bad_input = _build(tasks, study_dir, jobs, quiet)
+    for line in failed:
+        err.print(f"[red]{escape(line)}[/]", highlight=False)
+    if bad_input:
+        more = f" (and {len(bad_input) - 1} more runs)" if len(bad_input) > 1 else ""
+        raise InputError(bad_input[0] + more)
+    if failed:
+        raise typer.Exit(1)
+    if not quiet:
+        err.print(f"wrote {len(tasks)} recordings -> {study_dir / 'recordings'}", highlight=False)
+
+
+def _build(tasks: list[LogTask], study_dir: Path, jobs: int | None, quiet: bool) -> tuple[list[str], list[str]]:
+    """Build the recordings with a progress bar; returns (failures, bad-input messages)."""
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from pipeline import io
+    from pipeline.run.executors import InlineExecutor, LocalExecutor
+    from pipeline.sinks import logstage
+
+    io.clean_partial_files(study_dir / "recordings", recursive=False)
+    executor = InlineExecutor() if len(tasks) == 1 or jobs == 1 else LocalExecutor(jobs)
+    bad_input: list[str] = []
+    failed: list[str] = []
+    with Progress(
+        TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
+        console=err, transient=True, disable=quiet,
+    ) as progress:
+        bar = progress.add_task(f"log {study_dir.name}", total=len(tasks))
+        try:
+            for task, _, exc in executor.run(logstage.log_run, tasks):
+                if isinstance(exc, InputError):
+                    bad_input.append(str(exc))
+                elif exc is not None:
+                    failed.append(f"run {task.run_id} failed: {type(exc).__name__}: {exc}")
+                progress.update(bar, advance=1)
+        except KeyboardInterrupt:
+            progress.stop()
+            err.print("interrupted: the recordings written so far are whole; run the same command again",
+                      highlight=False)
+            raise typer.Exit(130) from None
+    return failed, bad_input

@@ -1,0 +1,68 @@
+"""``view``: open a run's recording in the Rerun viewer (a window, the web viewer, or a PNG)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from pipeline.cli.common import err, user_errors
+from pipeline.errors import InputError
+
+
+@user_errors
+def view(
+    target: Annotated[Path, typer.Argument(
+        help="A recording (.rrd), a study directory with --run RUN_ID, or STUDY_DIR/RUN_ID, e.g. runs/paper/a-07.")],
+    run_id: Annotated[str | None, typer.Option("--run", help="The run, when TARGET is a study directory.")] = None,
+    shot: Annotated[Path | None, typer.Option(
+        "--screenshot", metavar="FILE.png", help="Render headless to a PNG (needs xvfb-run) instead of opening a window.")] = None,
+    size: Annotated[str, typer.Option("--size", help="Window size of the viewer, WIDTHxHEIGHT.")] = "1600x900",
+    web: Annotated[bool, typer.Option("--web", help="Serve the web viewer instead of opening a window (no display needed).")] = False,
+    bind: Annotated[str, typer.Option("--bind", help="Address the viewer's server listens on.")] = "127.0.0.1",
+    web_port: Annotated[int, typer.Option("--web-port", min=1, max=65535, help="HTTP port of --web.")] = 9090,
+    port: Annotated[int, typer.Option("--port", min=1, max=65535, help="gRPC port of --web.")] = 9876,
+) -> None:
+    """Open a run's recording in the Rerun viewer shipped with rerun-sdk.
+
+    [bold]disk-assembly view runs/paper/a-07[/bold] opens runs/paper/recordings/a-07.rrd; so do
+    [bold]view runs/paper --run a-07[/bold] and [bold]view runs/paper/recordings/a-07.rrd[/bold].
+    With --screenshot FILE.png the viewer renders the end of the run headless (Xvfb and a software
+    renderer) and exits: for reports and tests.
+    """
+    import subprocess
+
+    from pipeline.sinks import viewers
+
+    path = viewers.resolve_recording(target, run_id)
+    try:
+        w, h = (int(v) for v in size.lower().split("x"))
+        if w < 100 or h < 100:
+            raise ValueError
+    except ValueError:
+        raise InputError(f"--size {size}: expected WIDTHxHEIGHT, e.g. 1600x900") from None
+    if shot is not None:
+        if shot.suffix.lower() != ".png":
+            raise InputError(f"--screenshot {shot}: expected a .png file name")
+        viewers.screenshot(path, shot, size=(w, h))
+        err.print(f"wrote {shot}", highlight=False)
+        return
+    exe = viewers.viewer_executable()
+    if web:
+        url = viewers.web_viewer_url(f"rerun+http://{viewers.connect_host(bind)}:{port}/proxy", web_port)
+        err.print(f"web viewer: {url}  (press Ctrl-C to stop)", highlight=False, soft_wrap=True)
+        cmd = [exe, "--serve-web", "--bind", bind, "--port", str(port), "--web-viewer-port", str(web_port), str(path)]
+    else:
+        import os
+
+        if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+            raise InputError("no display (DISPLAY is not set): use --web, or --screenshot FILE.png")
+        # an open viewer on the default port is handed the file; otherwise a new one listens on 127.0.0.1
+        cmd = [exe, "--bind", bind, "--window-size", f"{w}x{h}", str(path)]
+    try:
+        rc = subprocess.call(cmd, env=viewers.viewer_env())
+    except KeyboardInterrupt:
+        rc = 0
+    if rc not in (0, 130, -2):
+        raise typer.Exit(1)

@@ -1,0 +1,79 @@
+"""Files: atomic writes, partial-file cleanup and table reading, for every writer in the package.
+
+Every output is written under a temporary name beside its target (``.NAME.XXXX.tmp``) and
+renamed when whole, so a reader never sees a half-written file under its final name and a
+crash leaves the old file or none. The temporary file gets the permissions a plain ``open()``
+would give (``mkstemp`` makes it owner-only).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import tempfile
+from collections.abc import Iterator
+from pathlib import Path
+
+import pandas as pd
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from pipeline.errors import InputError
+
+PARTIAL_GLOB = ".*.tmp"  # the temporary names below, for clean_partial_files
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+@contextlib.contextmanager
+def atomic_path(path: Path, suffix: str = ".tmp") -> Iterator[Path]:
+    """Yield a temporary path beside ``path``; on a clean exit it replaces ``path``, on an error
+    it is removed.
+    """
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=suffix, dir=path.parent)
+    os.fchmod(fd, 0o666 & ~_umask())
+    os.close(fd)
+    tmp = Path(name)
+    try:
+        yield tmp
+        os.replace(tmp, path)
+    finally:
+        with contextlib.suppress(OSError):
+            tmp.unlink(missing_ok=True)
+
+
+def write_parquet(df: pd.DataFrame, path: Path) -> None:
+    """Write a table atomically (zstd; no pandas index)."""
+    with atomic_path(path) as tmp:
+        pq.write_table(pa.Table.from_pandas(df, preserve_index=False), tmp, compression="zstd")
+
+
+def write_bytes(content: bytes, path: Path) -> None:
+    with atomic_path(path) as tmp:
+        tmp.write_bytes(content)
+
+
+def write_text(text: str, path: Path) -> None:
+    write_bytes(text.encode("utf-8"), path)
+
+
+def clean_partial_files(directory: Path, recursive: bool = True) -> None:
+    """Remove the temporary files of writes that were cut off (a crash or a kill)."""
+    if directory.is_dir():
+        for tmp in directory.rglob(PARTIAL_GLOB) if recursive else directory.glob(PARTIAL_GLOB):
+            tmp.unlink(missing_ok=True)
+
+
+def read_table(path: Path) -> pd.DataFrame:
+    """Read a Parquet table, turning a missing or corrupt file into a one-line InputError."""
+    if not path.exists():
+        raise InputError(f"{path}: missing (run `disk-assembly simulate` first)")
+    try:
+        return pd.read_parquet(path)
+    except (OSError, pa.ArrowException, ValueError) as exc:
+        raise InputError(f"{path}: not a readable Parquet table ({str(exc).splitlines()[0]})") from None

@@ -1,0 +1,94 @@
+"""The log stage: (re)build a study's recordings from its Parquet tables, without simulating.
+
+``plan_log`` reads and checks everything up front (so bad input fails before any work);
+``log_run`` builds one recording in a worker through the same builder ``simulate`` streams
+with (:func:`pipeline.sinks.recording.build_recording`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+
+from pipeline import io
+from pipeline.errors import InputError
+from pipeline.sinks.recording import EVENT_FIELDS, build_recording, python_value
+from pipeline.trajectory import state_columns
+
+_COLUMNS = {
+    "runs.parquet": {"run_id", "study", "goal_tol", "ws_xmin", "ws_xmax", "ws_ymin", "ws_ymax"},
+    "bodies.parquet": {"run_id", "body", "radius", "goal_x", "goal_y"},
+    "events.parquet": {"run_id", "step", "t", *EVENT_FIELDS},
+}
+
+
+@dataclasses.dataclass(frozen=True)
+class LogTask:
+    """One recording to rebuild: the run's rows from the study tables and where its states are."""
+
+    run_id: str
+    run: dict[str, Any]
+    bodies: pd.DataFrame
+    events: pd.DataFrame
+    states_path: Path
+    path: Path
+
+
+def _read(path: Path, what: str) -> pd.DataFrame:
+    df = io.read_table(path)
+    missing = sorted(_COLUMNS.get(what, set()) - set(df.columns))
+    if missing:
+        raise InputError(f"{path}: not a {what} table of this project (no column {', '.join(missing)})")
+    return df
+
+
+def plan_log(study_dir: Path, run_ids: list[str] | None = None, out_dir: Path | None = None) -> list[LogTask]:
+    """The recordings ``disk-assembly log`` (re)builds, checked before any work starts.
+
+    Everything a run's recording needs is read here except its states table, which is read
+    by the worker that builds the recording.
+    """
+    if not study_dir.is_dir():
+        raise InputError(f"{study_dir}: no such study directory (run `disk-assembly simulate` first)")
+    runs = _read(study_dir / "runs.parquet", "runs.parquet")
+    bodies = _read(study_dir / "bodies.parquet", "bodies.parquet")
+    events_path = study_dir / "events.parquet"
+    events = _read(events_path, "events.parquet") if len(runs) else pd.DataFrame()
+    known = runs["run_id"].astype(str).tolist()
+    if run_ids:
+        bad = [r for r in run_ids if r not in set(known)]
+        if bad:
+            some = ", ".join(known[:5]) + (", ..." if len(known) > 5 else "")
+            raise InputError(f"--run {bad[0]}: no such run in {study_dir / 'runs.parquet'} ({some})")
+    chosen = run_ids or known
+    out = out_dir or study_dir / "recordings"
+    by_body = dict(tuple(bodies.groupby("run_id", sort=False)))
+    by_event = dict(tuple(events.groupby("run_id", sort=False))) if len(events) else {}
+    rows = runs.set_index(runs["run_id"].astype(str), drop=False)
+    tasks = []
+    for rid in chosen:
+        states_path = study_dir / "states" / f"{rid}.parquet"
+        if not states_path.exists():
+            raise InputError(f"{states_path}: missing; the study was simulated with --no-states, so there is "
+                             "nothing to record (simulate it again with --states)")
+        if rid not in by_body:
+            raise InputError(f"{study_dir / 'bodies.parquet'}: no bodies for run {rid}")
+        row = {k: python_value(v) for k, v in rows.loc[rid].to_dict().items()}
+        ev = by_event.get(rid, events.iloc[:0]).reset_index(drop=True)
+        tasks.append(LogTask(rid, row, by_body[rid].reset_index(drop=True), ev, states_path, out / f"{rid}.rrd"))
+    return tasks
+
+
+def log_run(task: LogTask) -> str:
+    """Rebuild one recording from the tables (runs in a worker); returns the run id."""
+    states = io.read_table(task.states_path)
+    n = int((task.bodies["body"] != "robot").sum())
+    missing = sorted(set(state_columns(n)) - {"run_id"} - set(states.columns))
+    if missing:
+        raise InputError(f"{task.states_path}: not a states table of run {task.run_id} "
+                         f"(no column {', '.join(missing[:3])})")
+    build_recording(task.run, task.bodies, states, task.events, task.path)
+    return task.run_id

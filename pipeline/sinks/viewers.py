@@ -1,0 +1,236 @@
+"""Viewers: the Rerun viewer and web-viewer servers this project starts, and opening recordings.
+
+The viewer is the `rerun` binary shipped in the rerun-sdk wheel. We start it ourselves,
+rather than with rr.spawn, so its server listens on the address we choose (the binary's
+default is 0.0.0.0, every interface).
+"""
+
+from __future__ import annotations
+
+import atexit
+import os
+import shutil
+import socket
+import subprocess
+import tempfile
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+from urllib.parse import quote
+
+from pipeline import io
+from pipeline.errors import InputError
+
+
+def viewer_executable() -> str:
+    """The `rerun` binary of the installed rerun-sdk (the same version as the SDK)."""
+    import rerun_cli
+
+    exe = Path(rerun_cli.__file__).parent / "rerun"
+    if exe.exists():
+        return str(exe)
+    found = shutil.which("rerun")
+    if found is None:
+        raise InputError("the Rerun viewer binary is missing: reinstall rerun-sdk")
+    return found
+
+
+def viewer_env() -> dict[str, str]:
+    # RERUN_APP_ONLY: the viewer is a tool here, skip its first-run analytics banner
+    return {**os.environ, "RERUN_APP_ONLY": "true"}
+
+
+def grpc_url(addr: str) -> str:
+    """``PORT``, ``HOST:PORT`` or a full ``rerun+http://HOST:PORT/proxy`` URL -> the URL."""
+    a = addr.strip()
+    if "://" in a:
+        if not a.startswith(("rerun://", "rerun+http://", "rerun+https://")) or not a.rstrip("/").endswith("/proxy"):
+            raise InputError(f"--connect {addr}: expected PORT, HOST:PORT or rerun+http://HOST:PORT/proxy")
+        return a
+    host, _, port = a.rpartition(":")
+    if not port.isdigit() or not 0 < int(port) < 65536:
+        raise InputError(f"--connect {addr}: expected PORT, HOST:PORT or rerun+http://HOST:PORT/proxy")
+    return f"rerun+http://{host or '127.0.0.1'}:{port}/proxy"
+
+
+def _host_port(url: str) -> tuple[str, int]:
+    netloc = url.split("://", 1)[1].split("/", 1)[0]
+    host, _, port = netloc.rpartition(":")
+    return host.strip("[]"), int(port) if port.isdigit() else 443
+
+
+def _listening(host: str, port: int, timeout: float = 0.5) -> bool:
+    try:
+        with socket.create_connection((host, port), timeout=timeout):
+            return True
+    except OSError:
+        return False
+
+
+def check_viewer(addr: str) -> str:
+    """The gRPC URL for ``--connect ADDR``, after checking something listens there."""
+    url = grpc_url(addr)
+    host, port = _host_port(url)
+    if not _listening(host, port, timeout=2.0):
+        raise InputError(f"--connect {addr}: nothing listens at {host}:{port} (start a viewer with `rerun`, "
+                         "or use --spawn / --serve-web)")
+    return url
+
+
+def connect_host(bind: str) -> str:
+    return "127.0.0.1" if bind in ("0.0.0.0", "", "::") else bind
+
+
+def start_viewer(*, web: bool, bind: str = "127.0.0.1", port: int = 9876, web_port: int = 9090,
+                 timeout: float = 30.0) -> tuple[subprocess.Popen[bytes] | None, str]:
+    """Start a native viewer (``web=False``) or a web-viewer server; return it and its gRPC URL.
+
+    A native viewer is detached: it stays open after the study. A web server is our child and
+    is stopped when this process exits (``serve_until_interrupted`` keeps it up until Ctrl-C).
+    If a native viewer already listens on ``port`` it is reused, as ``rr.spawn`` would.
+    """
+    host = connect_host(bind)
+    url = f"rerun+http://{host}:{port}/proxy"
+    if _listening(host, port):
+        if web:
+            raise InputError(f"--port {port}: already in use on {host}; pick another port")
+        return None, url
+    if not web and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+        raise InputError("--spawn: no display (DISPLAY is not set); use --serve-web and open the printed URL, "
+                         "or record and use `disk-assembly view RUN --screenshot FILE.png`")
+    cmd = [viewer_executable(), "--bind", bind, "--port", str(port)]
+    cmd += ["--serve-web", "--web-viewer-port", str(web_port)] if web else ["--expect-data-soon"]
+    log = tempfile.TemporaryFile()
+    proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT,
+                            env=viewer_env(), start_new_session=not web)
+    deadline = time.monotonic() + timeout
+    while not _listening(host, port, timeout=0.2):
+        if proc.poll() is not None or time.monotonic() > deadline:
+            if proc.poll() is None:
+                proc.terminate()
+            log.seek(0)
+            lines = [ln for ln in log.read().decode(errors="replace").splitlines() if ln.strip()]
+            why = lines[-1].strip() if lines else f"exit status {proc.returncode}"
+            raise InputError(f"the Rerun viewer did not start: {why[:300]}")
+        time.sleep(0.1)
+    if web:
+        atexit.register(_stop, proc)
+    return proc, url
+
+
+def _stop(proc: subprocess.Popen[bytes]) -> None:
+    if proc.poll() is None:
+        proc.terminate()
+        try:
+            proc.wait(timeout=5)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+
+
+def web_viewer_url(grpc: str, web_port: int) -> str:
+    host, _ = _host_port(grpc)
+    return f"http://{host}:{web_port}/?url={quote(grpc, safe='')}"
+
+
+def serve_until_interrupted(proc: subprocess.Popen[bytes], grpc: str, say: Callable[[str], Any],
+                            web_port: int = 9090) -> None:
+    """Keep the web-viewer server (and the runs it buffers) up until Ctrl-C."""
+    say(f"still serving the web viewer at {web_viewer_url(grpc, web_port)}; press Ctrl-C to stop")
+    try:
+        proc.wait()
+    except KeyboardInterrupt:
+        pass
+    finally:
+        _stop(proc)
+
+
+def resolve_recording(target: Path, run_id: str | None = None) -> Path:
+    """A recording from ``RUN.rrd``, ``STUDY_DIR --run RUN_ID`` or ``STUDY_DIR/RUN_ID``; checked readable."""
+    if target.is_file():
+        if run_id is not None:
+            raise InputError(f"--run {run_id}: not needed with a recording file ({target})")
+        path = target
+    elif target.suffix == ".rrd":
+        in_study = target.parent.name == "recordings"
+        hint = f"disk-assembly log {target.parent.parent}" if in_study else "disk-assembly log STUDY_DIR"
+        raise InputError(f"{target}: missing (make it with `{hint}`)")
+    else:
+        study_dir, rid = (target, run_id) if target.is_dir() else (target.parent, target.name)
+        if not (study_dir / "runs.parquet").exists() and not (study_dir / "recordings").is_dir():
+            raise InputError(f"{target}: no such recording or study directory")
+        have = sorted(p.stem for p in (study_dir / "recordings").glob("*.rrd"))
+        if rid is None:
+            if len(have) != 1:
+                some = ", ".join(have[:5]) + (", ..." if len(have) > 5 else "")
+                raise InputError(f"{target}: a study directory; choose a run with --run RUN_ID"
+                                 + (f" ({some})" if have else " (it has no recordings yet)"))
+            rid = have[0]
+        path = study_dir / "recordings" / f"{rid}.rrd"
+        if not path.exists():
+            known = set()
+            if (study_dir / "runs.parquet").exists():
+                known = set(io.read_table(study_dir / "runs.parquet")["run_id"].astype(str))
+            if known and rid not in known:
+                raise InputError(f"{rid}: no such run in {study_dir}")
+            raise InputError(f"{path}: missing; make it with `disk-assembly log {study_dir} --run {rid}`")
+    check_recording(path)
+    return path
+
+
+def check_recording(path: Path) -> None:
+    """One line instead of a viewer error window when the file is not a (whole) recording."""
+    from rerun.chunk import RrdReader
+
+    with path.open("rb") as f:
+        magic = f.read(4)
+    if magic not in (b"RRF2", b"RRF0", b"RRIS"):
+        raise InputError(f"{path}: not a Rerun recording")
+    try:
+        import warnings
+
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            found = RrdReader(path).recordings()
+    except Exception as exc:  # noqa: BLE001 - any reader failure means a damaged file
+        raise InputError(f"{path}: not a readable Rerun recording ({str(exc).splitlines()[0]})") from None
+    if not found:
+        raise InputError(f"{path}: holds no recording")
+
+
+def screenshot(recording: Path, png: Path, *, size: tuple[int, int] = (1600, 900), timeout: float = 180.0) -> None:
+    """Render ``recording`` headless to ``png`` with the shipped viewer under Xvfb (software GL).
+
+    The default blueprint follows the newest data, so the shot shows the end of the run. The
+    virtual screen is wider than the window so the pointer (at the screen centre) does not
+    hover over a view. Written atomically like every other output.
+    """
+    xvfb = shutil.which("xvfb-run")
+    if xvfb is None:
+        raise InputError("--screenshot needs xvfb-run (a virtual X display): install it, e.g. `apt-get install "
+                         "xvfb xauth mesa-vulkan-drivers libgl1-mesa-dri libegl1 libvulkan1`")
+    w, h = size
+    png.parent.mkdir(parents=True, exist_ok=True)
+    fd, name = tempfile.mkstemp(prefix=f".{png.stem}.", suffix=".tmp.png", dir=png.parent)
+    os.close(fd)
+    tmp = Path(name)
+    tmp.unlink()
+    try:
+        with tempfile.TemporaryDirectory(prefix="rerun-xdg-") as xdg:
+            env = {**viewer_env(), "RUST_LOG": "error", "XDG_RUNTIME_DIR": xdg}  # RUST_LOG: no warning toasts
+            # --new: a viewer already listening on the default port would otherwise be handed the
+            # file, and this one would exit without a screenshot
+            cmd = [xvfb, "-a", "-s", f"-screen 0 {2 * w + 200}x{h + 100}x24", viewer_executable(),
+                   "--bind", "127.0.0.1", "--new", "--screenshot-to", str(tmp), "--window-size", f"{w}x{h}",
+                   str(recording)]
+            try:
+                proc = subprocess.run(cmd, env=env, stdin=subprocess.DEVNULL, capture_output=True, timeout=timeout)
+            except subprocess.TimeoutExpired:
+                raise InputError(f"--screenshot: the viewer took more than {timeout:.0f} s") from None
+        if proc.returncode != 0 or not tmp.exists() or tmp.stat().st_size == 0:
+            lines = [ln for ln in proc.stderr.decode(errors="replace").splitlines() if ln.strip()]
+            why = lines[-1].strip() if lines else f"exit status {proc.returncode}"
+            raise InputError(f"--screenshot: the viewer could not render {recording}: {why[:300]}")
+        os.replace(tmp, png)
+    finally:
+        tmp.unlink(missing_ok=True)
