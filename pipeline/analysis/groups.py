@@ -136,3 +136,44 @@ def policy_figure(table: pd.DataFrame, key: str = "policy"):
         ax.grid(axis="y", alpha=0.3)
     fig.tight_layout()
     return fig
+
+
+def success_vs_n_figure(runs: pd.DataFrame, key: str = "policy", panels: tuple[str, str] = ("fill", "layout")):
+    """Success rate against N, one line per ``key`` value with its 95 % Wilson interval, one
+    panel per (fill, layout) cell: how each policy scales, at a glance."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows_key, cols_key = panels
+    row_vals = sorted(runs[rows_key].dropna().unique())
+    col_vals = sorted(runs[cols_key].dropna().unique())
+    fig, axes = plt.subplots(len(row_vals), len(col_vals), figsize=(4.2 * len(col_vals), 2.9 * len(row_vals)),
+                             squeeze=False, sharex=True, sharey=True)
+    names = list(dict.fromkeys(runs[key].astype(str)))
+    colors = {n: plt.get_cmap("tab10")(i % 10) for i, n in enumerate(names)}
+    for i, rv in enumerate(row_vals):
+        for j, cv in enumerate(col_vals):
+            ax = axes[i, j]
+            cell = runs[(runs[rows_key] == rv) & (runs[cols_key] == cv)]
+            if len(cell):
+                t = by_group(cell, [key, "n_parts"]).sort_values([key, "n_parts"])
+                for k, (name, g) in enumerate(t.groupby(key, sort=False)):
+                    x = g["n_parts"] + 0.25 * (k - (len(names) - 1) / 2)  # dodge the bars apart
+                    ax.errorbar(x, g["success_rate"], yerr=[g["success_rate"] - g["success_lo"],
+                                                            g["success_hi"] - g["success_rate"]],
+                                fmt="o-", capsize=2, ms=3, lw=1.2, color=colors[str(name)], label=str(name))
+            ax.set_title(f"{rows_key} {rv:g}, {cols_key} {cv}" if isinstance(rv, float) else f"{rv}, {cv}",
+                         fontsize=9)
+            ax.set_ylim(-0.05, 1.05)
+            ax.grid(alpha=0.3)
+            if j == 0:
+                ax.set_ylabel("assembled")
+            if i == len(row_vals) - 1:
+                ax.set_xlabel("N (parts)")
+    handles, labels = axes[0, 0].get_legend_handles_labels()
+    if handles:
+        fig.legend(handles, labels, loc="lower center", ncol=min(6, len(labels)), fontsize=8, frameon=False)
+    fig.tight_layout(rect=(0, 0.06, 1, 1))
+    return fig
