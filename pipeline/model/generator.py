@@ -18,6 +18,14 @@ A generated study file looks like::
       seed: 7
       fill: 0.044              # part area / workspace area (the paper's study: 0.044)
     params: {k3: 24}
+
+Two more dimensions (issue 10): ``fill`` may be a list, and ``layout`` (one name or a list)
+says where the goals go: ``compact`` (a cluster at the goal density, as above) or
+``scattered`` (uniform over the workspace, non-overlapping, as rearrangement benchmarks
+use; ``density`` does not apply). With a ``layout`` key the workspace is sized so that the
+fill is hit exactly; a cell that cannot be placed at that fill (a compact cluster wider than
+the box, starts or goals that do not fit) is an InputError naming the cell. Without it the
+box is widened, as before, when the cluster needs room (legacy studies keep their instances).
 """
 
 from __future__ import annotations
@@ -89,6 +97,25 @@ def packed_goals(rng: np.random.Generator, radii: np.ndarray, density: float, ce
                      "try a lower density")
 
 
+LAYOUTS = ("compact", "scattered")
+
+
+def workspace_fill(problem: Problem) -> float:
+    """Part area / workspace area."""
+    b = problem.box
+    return float(math.pi * (problem.radii**2).sum() / ((b[1] - b[0]) * (b[3] - b[2])))
+
+
+def scattered_goals(rng: np.random.Generator, radii: np.ndarray, box: np.ndarray, robot_start: np.ndarray,
+                    robot_radius: float, margin: float) -> np.ndarray:
+    """Goals uniform over the workspace, every gap (goal-goal, goal-wall, goal-robot start)
+    at least ``margin``: the rearrangement benchmarks' layout."""
+    try:
+        return random_configuration(rng, radii, box, robot_start, robot_radius, margin)
+    except InputError:
+        raise InputError("cannot scatter the goals without overlap: the workspace is too full") from None
+
+
 def generate_problem(
     rng: np.random.Generator,
     n_parts: int,
@@ -98,11 +125,18 @@ def generate_problem(
     fill: float = 0.044,
     margin: float = 1.0,
     name: str = "generated",
+    layout: str | None = None,
 ) -> Problem:
     """A problem of ``n_parts`` parts: radii uniform in ``radius_range``, goals packed at
     ``density`` in the middle of a square workspace whose size keeps the parts' area at
     ``fill`` of it, starts uniform and non-overlapping, the robot in the upper-left corner.
+
+    ``layout``: ``None`` (legacy: compact, the box widened if the cluster needs room, so the
+    fill may fall short), ``compact`` (the same cluster, the fill exact, an InputError if the
+    cluster does not fit) or ``scattered`` (goals uniform over the box; ``density`` unused).
     """
+    if layout is not None and layout not in LAYOUTS:
+        raise InputError(f"layout: must be one of {', '.join(LAYOUTS)}, got {layout!r}")
     if n_parts < 1:
         raise InputError(f"n_parts: need at least 1, got {n_parts}")
     lo, hi = radius_range
@@ -112,9 +146,34 @@ def generate_problem(
         raise InputError(f"fill: must be in (0, 0.5), got {fill}")
     radii = rng.uniform(lo, hi, n_parts)
     side = math.sqrt(math.pi * (radii**2).sum() / fill)
-    side = max(side, 2 * math.sqrt((radii**2).sum() / density) + 4 * robot_radius + 4 * margin)
+    cluster = 2 * math.sqrt((radii**2).sum() / density) if layout != "scattered" else 0.0
+    if layout is None:
+        side = max(side, cluster + 4 * robot_radius + 4 * margin)
+    elif layout == "compact" and cluster + 2 * margin > side:
+        raise InputError(f"cannot place {n_parts} parts at fill {fill:g} with compact goals at density "
+                         f"{density:g}: the goal cluster ({cluster:.1f} wide) does not fit the "
+                         f"{side:.1f}-wide workspace; lower the fill or raise the density")
     box = np.array([0.0, side, 0.0, side])
     r0 = np.array([robot_radius + margin, side - robot_radius - margin])
-    goals = packed_goals(rng, radii, density, np.array([side / 2, side / 2]))
-    starts = random_configuration(rng, radii, box, r0, robot_radius, margin)
+    if layout == "scattered":
+        goals = scattered_goals(rng, radii, box, r0, robot_radius, margin)
+    else:
+        goals = packed_goals(rng, radii, density, np.array([side / 2, side / 2]))
+        if layout is not None:
+            _check_clear_of_robot(goals, radii, r0, robot_radius, n_parts, fill)
+    try:
+        starts = random_configuration(rng, radii, box, r0, robot_radius, margin)
+    except InputError:
+        if layout is None:
+            raise
+        raise InputError(f"cannot place {n_parts} parts at fill {fill:g} ({layout} goals): the starts do "
+                         "not fit without overlap; lower the fill") from None
     return Problem(box, robot_radius, r0, radii, starts, goals, name=name)
+
+
+def _check_clear_of_robot(goals: np.ndarray, radii: np.ndarray, r0: np.ndarray, robot_radius: float,
+                          n: int, fill: float) -> None:
+    gap = np.linalg.norm(goals - r0, axis=1) - radii - robot_radius
+    if gap.min() <= 0:
+        raise InputError(f"cannot place {n} parts at fill {fill:g} with compact goals: the goal cluster "
+                         "reaches the robot's start; lower the fill")

@@ -46,6 +46,7 @@ class RunSpec:
     problem: Problem
     params: Params
     point: str = ""  # the grid point of a sweep ("k1=8,k3=16"), empty otherwise
+    layout: str = ""  # the goal layout: compact or scattered (generated, paper), empty for a problem file
 
     def __repr__(self) -> str:
         return f"RunSpec({self.study}/{self.run_id})"
@@ -157,19 +158,34 @@ def _int_list(v: Any, where: str) -> list[int]:
 
 
 def generated_study(data: dict[str, Any], overrides: dict[str, Any] | None = None) -> Study:
-    """A study of random problems graded by part count and goal density (see generator)."""
-    from pipeline.model.generator import generate_problem
+    """A study of random problems graded by part count, goal density, workspace fill and goal
+    layout (see generator).
+
+    Cell labels (the ``goal`` column) name the dimensions the file sets: ``n08-d0.35`` in a
+    legacy file; with a ``fill`` list or a ``layout`` key also the fill and the layout,
+    ``n08-d0.35-f0.100-compact`` or ``n08-f0.100-scattered`` (no density: it does not apply).
+    Run ids are ``<label>-<instance>``. Seeds of legacy cells are unchanged.
+    """
+    from pipeline.model.generator import LAYOUTS, generate_problem
 
     data = _mapping(data, "study", {"name", "description", "robot", "generate", "params"}, {"name", "generate"})
     name = data["name"]
     if not isinstance(name, str) or not name or "/" in name:
         raise InputError("name: expected a non-empty string without '/'")
-    gen_keys = {"n_parts", "radius", "density", "instances", "seed", "fill", "margin"}
-    gen = _mapping(data["generate"], "generate", gen_keys,
-                   {"n_parts", "density", "instances", "seed"})
+    gen_keys = {"n_parts", "radius", "density", "instances", "seed", "fill", "margin", "layout"}
+    gen = _mapping(data["generate"], "generate", gen_keys, {"n_parts", "instances", "seed"})
     ns = _int_list(gen["n_parts"], "generate.n_parts")
-    dens = gen["density"] if isinstance(gen["density"], list) else [gen["density"]]
-    dens = [_number(d, "generate.density") for d in dens]
+    has_layout = "layout" in gen
+    layouts = gen["layout"] if isinstance(gen.get("layout"), list) else [gen.get("layout", "compact")]
+    if not layouts or any(lay not in LAYOUTS for lay in layouts):
+        raise InputError(f"generate.layout: expected {' or '.join(LAYOUTS)} or a list of them, "
+                         f"got {gen.get('layout')!r}")
+    if "density" not in gen and "compact" in layouts:
+        raise InputError("generate.density: missing (required for compact goals)")
+    dens = gen.get("density", [])
+    dens = [_number(d, "generate.density") for d in (dens if isinstance(dens, list) else [dens])]
+    if "compact" in layouts and not dens:
+        raise InputError("generate.density: expected a number or a non-empty list of them")
     (count,) = _int_list(gen["instances"], "generate.instances")
     seed = gen["seed"]
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
@@ -179,7 +195,11 @@ def generated_study(data: dict[str, Any], overrides: dict[str, Any] | None = Non
         if isinstance(rr, list) and len(rr) == 2 else None
     if radius is None:
         raise InputError("generate.radius: expected [min, max]")
-    fill = _number(gen.get("fill", 0.044), "generate.fill")
+    fill_list = isinstance(gen.get("fill"), list)
+    fills = gen["fill"] if fill_list else [gen.get("fill", 0.044)]
+    if not fills:
+        raise InputError("generate.fill: expected a number or a non-empty list of them")
+    fills = [_number(f, "generate.fill") for f in fills]
     margin = _number(gen.get("margin", 1.0), "generate.margin")
     robot = _mapping(data.get("robot", {"radius": 3.0}), "robot", {"radius"}, {"radius"})
     rho_r = _number(robot["radius"], "robot.radius")
@@ -189,14 +209,31 @@ def generated_study(data: dict[str, Any], overrides: dict[str, Any] | None = Non
     params = Params.from_mapping({**file_params, **(overrides or {})})
     runs = []
     for n in ns:
-        for d in dens:
-            label = f"n{n:02d}-d{d:.2f}"
-            for i in range(count):
-                # one seed per instance, stable when other cells are added to the grid
-                s = seed + 1000 * n + int(round(d * 100)) * 10_000 + i
-                prob = generate_problem(np.random.default_rng(s), n, radius, d, rho_r, fill, margin,
-                                        name=f"{name}-{label}")
-                runs.append(RunSpec(f"{label}-{i:02d}", name, label, i, s, prob, params))
+        for lay in layouts:
+            for fill in fills:
+                for d in (dens if lay == "compact" else [None]):
+                    parts = [f"n{n:02d}"]
+                    if d is not None:
+                        parts.append(f"d{d:.2f}")
+                    if fill_list or has_layout:
+                        parts.append(f"f{fill:.3f}")
+                    if has_layout:
+                        parts.append(lay)
+                    label = "-".join(parts)
+                    for i in range(count):
+                        # one seed per instance, stable when other cells are added to the grid
+                        s = seed + 1000 * n + int(round((d or 0.0) * 100)) * 10_000 + i
+                        if fill_list or has_layout:
+                            s += int(round(fill * 1000)) * 1_000_000
+                        if has_layout:
+                            s += (LAYOUTS.index(lay) + 1) * 1_000_000_000
+                        try:
+                            prob = generate_problem(np.random.default_rng(s), n, radius, d if d else 0.35,
+                                                    rho_r, fill, margin, name=f"{name}-{label}",
+                                                    layout=lay if has_layout else None)
+                        except InputError as exc:
+                            raise InputError(f"generate: cell {label} (instance {i}, seed {s}): {exc}") from None
+                        runs.append(RunSpec(f"{label}-{i:02d}", name, label, i, s, prob, params, layout=lay))
     return Study(name, str(data.get("description", "")), params, tuple(runs), data)
 
 
@@ -247,5 +284,6 @@ def study_from_mapping(data: Any, overrides: dict[str, Any] | None = None) -> St
         goal = paper.scaled_goal(base, radii, target, centre)
         for i, cfg in enumerate(configs):
             prob = Problem(box, rho_r, r0, radii, cfg, goal, name=f"{name}-{label}")
-            runs.append(RunSpec(f"{label}-{i:02d}", name, str(label), i, seed + i, prob, params))
+            runs.append(RunSpec(f"{label}-{i:02d}", name, str(label), i, seed + i, prob, params,
+                                layout="compact"))
     return Study(name, str(data.get("description", "")), params, tuple(runs), data)

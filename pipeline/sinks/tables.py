@@ -24,7 +24,8 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from pipeline.engine.simulate import CAUSES, MODES, REASONS, RunResult, trace_columns
-from pipeline.model.generator import goal_density
+from pipeline.model.feasibility import feasibility
+from pipeline.model.generator import goal_density, workspace_fill
 from pipeline.model.study import RunSpec
 
 MODE_TYPE = pd.CategoricalDtype(list(MODES))
@@ -65,6 +66,15 @@ def run_row(spec: RunSpec, res: RunResult) -> dict:
         "ws_xmin": p.box[0], "ws_xmax": p.box[1], "ws_ymin": p.box[2], "ws_ymax": p.box[3],
         "robot_radius": p.robot_radius,
         "robot_start_x": p.robot_start[0], "robot_start_y": p.robot_start[1],
+    })
+    # issue 10: the benchmark's dimensions and the feasibility verdict (added after every
+    # existing column, so no existing value changes)
+    verdict = feasibility(p, spec.params.goal_tol, spec.params.mate_tol)
+    row.update({
+        "fill": workspace_fill(p),
+        "layout": spec.layout,
+        "feasibility": verdict.verdict,
+        "feasibility_check": verdict.check,
     })
     return row
 
