@@ -106,6 +106,11 @@ def simulate(problem: Problem, params: Params | None = None) -> RunResult:
 
         return plan(problem, p)
     n = problem.n_parts
+    if p.method == "sequenced":
+        from pipeline.engine.sequencer import run_sequenced
+
+        trace, events, summary = run_sequenced(problem, p)
+        return _result(problem, trace, events, summary)
     trace, events, summary = K.run_automaton(
         np.ascontiguousarray(problem.box),
         problem.robot_radius,
@@ -139,6 +144,11 @@ def simulate(problem: Problem, params: Params | None = None) -> RunResult:
         p.log_all,
         p.pi_budget_switches_per_part * n,
     )
+    return _result(problem, trace, events, summary)
+
+
+def _result(problem: Problem, trace: np.ndarray, events: np.ndarray, summary: np.ndarray) -> RunResult:
+    n = problem.n_parts
     d0 = float(np.linalg.norm(problem.starts - problem.goals))
     d0 = d0 if d0 > 0 else float("nan")
     final = trace[-1, 6 : 6 + 2 * n].reshape(n, 2)

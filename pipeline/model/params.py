@@ -16,7 +16,7 @@ from pipeline.errors import InputError
 # in the order of the kernel's codes (pipeline.engine.kernels VARIANT_* and RULE_*)
 VARIANTS = ("corrected", "printed", "bounded")
 NEXT_PART_RULES = ("steepest", "clear-path", "farthest", "round-robin", "nearest")
-METHODS = ("reactive", "planner")
+METHODS = ("reactive", "planner", "sequenced")
 
 
 @dataclass(frozen=True)
@@ -51,13 +51,18 @@ class Params:
             exactly as in the paper) or ``bounded`` (Rimon-Koditschek gamma/(gamma^k+beta)^(1/k)).
         next_part: the next-part rule: ``steepest`` (the paper), ``clear-path``,
             ``farthest``, ``round-robin`` or ``nearest`` (see kernels.select_part).
-        method: ``reactive`` (the paper's scheme) or ``planner`` (the planning baseline).
+        method: ``reactive`` (the paper's scheme), ``planner`` (the planning baseline) or
+            ``sequenced`` (a discrete order executed by the same controllers, issue 10).
         policy: the name of the policy preset these parameters came from (a label, see
             pipeline.model.policies).
         log_arc: a state row is logged at least every ``log_arc`` of path.
         log_rel: a state row is logged before the chord loses this fraction of the arc.
         log_all: log every integration step (for tests of the safety property).
         pi_budget_switches_per_part: pi_budget is measured after this many switches per part.
+        own_error: move-part's gamma is the towed part's own squared error to its target
+            instead of the sum over all parts (used by the ``sequenced`` method; issue 10).
+        seq_attempts: the ``sequenced`` method gives up on a part after this many failed
+            placements (until another part is placed).
 
     """
 
@@ -88,6 +93,8 @@ class Params:
     log_rel: float = 0.01
     log_all: bool = False
     pi_budget_switches_per_part: int = 3
+    own_error: bool = False
+    seq_attempts: int = 3
 
     def __post_init__(self) -> None:
         for f in fields(self):

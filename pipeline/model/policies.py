@@ -40,6 +40,12 @@ POLICIES: dict[str, Policy] = {
                "stopping.", {"k3_anneal": 2.0}),
         Policy("clear-greedy", "Move-part doubles k3 for a part whose straight path to its goal is clear.",
                {"k3_clear": 2.0}),
+        Policy("sequenced", "Plan discretely, execute reactively: parts placed in the reverse of the goal "
+               "assembly's peel order, parts standing on the next goal parked first, each step a mate-part and "
+               "a move-part on the towed part's own error; replanned when a step fails.",
+               {"method": "sequenced", "own_error": True, "k3": 24.0, "switch_budget": 400}),
+        Policy("sequenced-sum", "As sequenced, but move-part keeps gamma summed over all parts (eq. 5): "
+               "isolates the own-error cost.", {"method": "sequenced", "own_error": False, "switch_budget": 400}),
         Policy("planner", "The sequential planning baseline (pipeline.baseline): one part at a time along "
                "collision-free paths, ordered by a blocking graph, with buffer positions.", {"method": "planner"}),
     )

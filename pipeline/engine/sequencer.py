@@ -1,0 +1,257 @@
+"""Plan discretely, execute reactively (issue 10): the ``sequenced`` method.
+
+The paper's next-part rule asks for the part of steepest descent of phi, and move-part then
+descends psi_m whose gamma sums the errors of *all* parts: as N grows the pull on the towed
+part weakens and the choice of part wanders. Here a small discrete executive decides *what*
+the controllers are asked to do and in what order; every motion still comes from the same
+mate-part and move-part controllers through the same integrator
+(:func:`pipeline.engine.kernels._segment`, clearance-bounded steps: safety by construction).
+
+- **Order** (Krontiris & Bekris; Gao, Feng & Yu): the goal assembly is peeled from the outside
+  (:func:`pipeline.model.feasibility.goal_peel_order`) and the parts are placed in the reverse
+  order, so each part has room for the robot beside its goal when it is placed.
+- **Dependencies and parking spots**: before part i is towed, every other part whose current
+  disk, inflated by the robot's diameter, covers i's goal is first towed to a parking spot,
+  chosen then (lazily) near it, clear of every body and of every goal not yet filled.
+- **Cost on the part's own error** (``own_error``): move-part descends
+  psi = |b_m - target|^(2 k3) / beta_m, the same function with gamma restricted to the towed
+  part: the kernel is handed goals equal to the current positions for every other part (they
+  do not move, so their errors are zero), and the target (goal or parking spot) for part m.
+- **Replanning**: a step that ends short of its target is retried with a larger k2 (mate) or
+  k3 (move); a part that keeps failing has the parts nearest its straight tow path parked, and
+  is then put back at the end of the queue. The run ends assembled, when every remaining step
+  has failed ``seq_attempts`` times (a fixed point), or on the switch or step budget.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from pipeline.engine import kernels as K
+from pipeline.model.feasibility import goal_peel_order
+
+
+def _err(P: np.ndarray, G: np.ndarray, i: int) -> float:
+    return float(math.hypot(P[i, 0] - G[i, 0], P[i, 1] - G[i, 1]))
+
+
+def parking_spot(j: int, P: np.ndarray, G: np.ndarray, R: np.ndarray, rho_r: float, box: np.ndarray,
+                 avoid: np.ndarray, keep_clear: list[tuple[np.ndarray, float]]) -> np.ndarray | None:
+    """A spot for part j near it: inside the box with room for the robot on its way round,
+    clear of every other part (inflated by the robot's diameter), of the goals of the parts
+    not placed yet and of the regions in ``keep_clear`` (centre, radius). None if none."""
+    lo = box[[0, 2]] + R[j] + 0.5
+    hi = box[[1, 3]] - R[j] - 0.5
+    if np.any(hi <= lo):
+        return None
+    step = max(0.5, R[j] / 2)
+    xs = np.arange(lo[0], hi[0] + 1e-9, step)
+    ys = np.arange(lo[1], hi[1] + 1e-9, step)
+    X, Y = np.meshgrid(xs, ys)
+    C = np.stack([X.ravel(), Y.ravel()], axis=1)
+    for inflate in (2 * rho_r + 0.5, rho_r + 0.5, 1.0):
+        ok = np.ones(len(C), dtype=bool)
+        for k in range(P.shape[0]):
+            if k == j:
+                continue
+            ok &= np.linalg.norm(C - P[k], axis=1) > R[j] + R[k] + inflate
+            if avoid[k]:
+                ok &= np.linalg.norm(C - G[k], axis=1) > R[j] + R[k] + inflate
+        for c, rad in keep_clear:
+            ok &= np.linalg.norm(C - c, axis=1) > R[j] + rad
+        if ok.any():
+            d = np.linalg.norm(C[ok] - P[j], axis=1)
+            return C[ok][int(np.argmin(d))].copy()
+    return None
+
+
+def blockers_of_goal(i: int, P: np.ndarray, G: np.ndarray, R: np.ndarray, rho_r: float) -> list[int]:
+    """Parts whose current disk, inflated by the robot's diameter, covers part i's goal disk."""
+    out = []
+    for j in range(P.shape[0]):
+        if j != i and math.hypot(*(P[j] - G[i])) < R[i] + R[j] + 2 * rho_r:
+            out.append(j)
+    return out
+
+
+def blockers_of_path(i: int, P: np.ndarray, G: np.ndarray, R: np.ndarray, rho_r: float) -> list[int]:
+    """Parts within the robot's diameter of part i's straight tow b_i -> d_i, nearest first."""
+    a = P[i]
+    v = G[i] - a
+    L2 = float(v @ v)
+    out = []
+    for j in range(P.shape[0]):
+        if j == i:
+            continue
+        w = P[j] - a
+        u = 0.0 if L2 == 0 else min(1.0, max(0.0, float(w @ v) / L2))
+        d = float(np.linalg.norm(w - u * v))
+        if d < R[i] + R[j] + 2 * rho_r:
+            out.append((u, j))
+    return [j for _, j in sorted(out)]
+
+
+class _Run:
+    """The state of one sequenced run and the buffers it logs into."""
+
+    def __init__(self, problem, p) -> None:
+        self.p = p
+        self.box = np.ascontiguousarray(problem.box)
+        self.rho_r = float(problem.robot_radius)
+        self.R = np.ascontiguousarray(problem.radii)
+        self.G = np.ascontiguousarray(problem.goals)
+        self.P = np.ascontiguousarray(problem.starts).copy()
+        self.r = np.ascontiguousarray(problem.robot_start).copy()
+        n = self.P.shape[0]
+        self.n = n
+        self.trace = np.empty((4096, 8 + 2 * n))
+        self.events = np.empty((256, 7))
+        self.nt = 0
+        self.ne = 0
+        self.stats = np.zeros(6)
+        self.step = 0
+        self.t = 0.0
+        self.switches = 0
+        self.pi_budget = -1.0
+        self.variant = 0 if p.variant == "corrected" else (1 if p.variant == "printed" else 2)
+        cl = K.min_clearance(self.r[0], self.r[1], self.rho_r, self.P, self.R, -1, self.box)
+        self.trace, self.nt = K._log_state(self.trace, self.nt, 0, 0.0, K.MODE_NEXT, -1, self.r[0], self.r[1],
+                                           self.P, 0.0, cl)
+        self.event(K.MODE_NEXT, K.MODE_NEXT, -1, K.R_START, K.C_NONE)
+
+    def event(self, frm: int, to: int, part: int, reason: int, cause: int) -> None:
+        self.events, self.ne = K._log_event(self.events, self.ne, self.step, self.t, frm, to, part, reason, cause)
+
+    def segment(self, mode: int, m: int, G: np.ndarray, k2: float, k3: float, cg: float, th: float) -> int:
+        p = self.p
+        cause, self.trace, self.nt = K._segment(
+            mode, m, self.r, self.P, G, self.R, self.rho_r, self.box, k2, k3, self.variant, cg, th,
+            p.h_init, p.h_min, p.h_max, p.atol, p.dtol, p.stall_window, p.stall_dist, p.mate_tol,
+            p.max_segment_steps, self.step, self.t, p.log_arc, p.log_rel, p.log_all, self.trace, self.nt,
+            self.stats,
+        )
+        self.step = int(self.stats[2])
+        self.t = float(self.stats[3])
+        return int(cause)
+
+    def budget_reason(self) -> int:
+        if K.max_part_error(self.P, self.G) <= self.p.goal_tol:
+            return K.R_ASSEMBLED
+        if self.switches >= self.p.switch_budget:
+            return K.R_SWITCH_BUDGET
+        if self.step >= self.p.max_steps:
+            return K.R_STEP_BUDGET
+        return -1
+
+    def tow(self, m: int, target: np.ndarray, tol: float) -> bool:
+        """One step of the plan: mate with part m, then tow it to ``target`` (escalating k2 on
+        a blocked mate, k3 on a move that stops short). True when the part ends within tol."""
+        p = self.p
+        for attempt in range(3):
+            if self.budget_reason() in (K.R_SWITCH_BUDGET, K.R_STEP_BUDGET):
+                return False
+            if self.switches == p.pi_budget_switches_per_part * self.n and self.pi_budget < 0:
+                self.pi_budget = K.assembly_error(self.P, self.G)
+            self.switches += 1
+            self.event(K.MODE_NEXT, K.MODE_MATE, m, K.R_SELECTED, K.C_NONE)
+            cause = K.C_NONE
+            for k2 in (p.k2, p.k2 * 4.0, p.k2 * 16.0):
+                cause = self.segment(K.MODE_MATE, m, self.G, k2, p.k3, 1.0, 0.0)
+                if cause == K.C_CONTACT:
+                    break
+                self.event(K.MODE_MATE, K.MODE_MATE, m, K.R_MATE_RETRY, cause)
+            if cause != K.C_CONTACT:
+                self.event(K.MODE_MATE, K.MODE_NEXT, m, K.R_MATE_BLOCKED, cause)
+                return False
+            self.event(K.MODE_MATE, K.MODE_MOVE, m, K.R_MATED, cause)
+            Gm = self.P.copy() if p.own_error else self.G.copy()
+            Gm[m] = target
+            cg = math.hypot(self.P[m, 0] - self.r[0], self.P[m, 1] - self.r[1])
+            th = math.atan2(self.P[m, 1] - self.r[1], self.P[m, 0] - self.r[0])
+            e0 = float(np.linalg.norm(self.P[m] - target))
+            s0 = self.P[m].copy()
+            cause = self.segment(K.MODE_MOVE, m, np.ascontiguousarray(Gm), p.k2, p.k3 * (2.0 ** attempt), cg, th)
+            e1 = float(np.linalg.norm(self.P[m] - target))
+            moved = float(np.linalg.norm(self.P[m] - s0))
+            good = moved > min(p.progress_min, 0.5 * e0)
+            self.event(K.MODE_MOVE, K.MODE_NEXT, m, K.R_MOVE_BLOCKED if good else K.R_MOVE_NO_PROGRESS, cause)
+            if e1 <= tol:
+                return True
+        return False
+
+    def finish(self, term: int):
+        last = int(self.events[self.ne - 1, 4]) if self.ne else -1
+        self.event(K.MODE_NEXT, K.MODE_DONE, last, term, K.C_NONE)
+        cl = K.min_clearance(self.r[0], self.r[1], self.rho_r, self.P, self.R, -1, self.box)
+        if self.trace[self.nt - 1, 0] == self.step:
+            self.nt -= 1
+        self.trace, self.nt = K._log_state(self.trace, self.nt, self.step, self.t, K.MODE_DONE, -1, self.r[0],
+                                           self.r[1], self.P, 0.0, cl)
+        if self.pi_budget < 0:
+            self.pi_budget = K.assembly_error(self.P, self.G)
+        summary = np.array([term, self.step, self.switches, self.stats[0], self.stats[1], self.t, self.pi_budget,
+                            self.stats[5]], dtype=float)
+        return self.trace[: self.nt].copy(), self.events[: self.ne].copy(), summary
+
+
+def run_sequenced(problem, p):
+    """Run one assembly with the sequenced executive; returns (trace, events, summary) like
+    :func:`pipeline.engine.kernels.run_automaton`."""
+    run = _Run(problem, p)
+    n = run.n
+    P, G, R, rho_r = run.P, run.G, run.R, run.rho_r
+    order, _ = goal_peel_order(problem, p.goal_tol, p.mate_tol)
+    queue = list(reversed(order))
+    queue += [i for i in range(n) if i not in queue]  # parts the peel could not take: last
+    fails = np.zeros(n, dtype=int)
+    tol = 0.5 * p.goal_tol
+    stuck_rounds = 0
+    while True:
+        term = run.budget_reason()
+        if term >= 0:
+            return run.finish(term)
+        todo = [i for i in queue if _err(P, G, i) > p.goal_tol]
+        if not todo:
+            return run.finish(K.R_ASSEMBLED)
+        candidates = [i for i in todo if fails[i] < p.seq_attempts]
+        if not candidates:
+            return run.finish(K.R_FIXED_POINT)
+        i = candidates[0]
+        progress = False
+        # clear the goal of part i first: park every part standing on it
+        avoid = np.array([_err(P, G, k) > p.goal_tol for k in range(n)])
+        # (parts already at their goals stay: the peel order leaves room beside them)
+        blockers = [j for j in blockers_of_goal(i, P, G, R, rho_r) if avoid[j]]
+        if fails[i] > 0:
+            blockers += [j for j in blockers_of_path(i, P, G, R, rho_r)[:fails[i]] if j not in blockers and avoid[j]]
+        for j in blockers:
+            keep = [(G[i], R[i] + 2 * rho_r), (P[i], R[i] + 2 * rho_r)]
+            spot = parking_spot(j, P, G, R, rho_r, run.box, avoid, keep)
+            if spot is None:
+                continue
+            before = P[j].copy()
+            run.tow(j, spot, 1.0)
+            if np.linalg.norm(P[j] - before) > p.progress_min:
+                progress = True
+            if run.budget_reason() in (K.R_SWITCH_BUDGET, K.R_STEP_BUDGET):
+                break
+        if run.budget_reason() >= 0:
+            continue
+        before = P[i].copy()
+        ok = run.tow(i, G[i], tol)
+        if ok:
+            fails[:] = np.minimum(fails, p.seq_attempts - 1)  # a placement may unblock a failed part
+            stuck_rounds = 0
+        else:
+            fails[i] += 1
+            if np.linalg.norm(P[i] - before) > p.progress_min:
+                progress = True
+            # put it back at the end of the queue
+            queue.remove(i)
+            queue.append(i)
+        if not ok and not progress:
+            stuck_rounds += 1
+        else:
+            stuck_rounds = 0
