@@ -28,13 +28,67 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from scipy import ndimage
 
 from pipeline.engine import kernels as K
-from pipeline.model.feasibility import goal_peel_order
+from pipeline.model.feasibility import contact_freedom, goal_peel_order
 
 
 def _err(P: np.ndarray, G: np.ndarray, i: int) -> float:
     return float(math.hypot(P[i, 0] - G[i, 0], P[i, 1] - G[i, 1]))
+
+
+def robot_free_space(box: np.ndarray, rho_r: float, pos: np.ndarray, radii: np.ndarray, present: np.ndarray,
+                     res: float) -> tuple[np.ndarray, np.ndarray]:
+    """The robot's free space among the ``present`` disks on a grid of cell ``res``: (labels of
+    its connected components, grid origin). Label 0 is occupied."""
+    xs = np.arange(box[0] + rho_r + res / 2, box[1] - rho_r, res)
+    ys = np.arange(box[2] + rho_r + res / 2, box[3] - rho_r, res)
+    X, Y = np.meshgrid(xs, ys, indexing="ij")
+    free = np.ones(X.shape, dtype=bool)
+    for k in np.flatnonzero(present):
+        free &= (X - pos[k, 0]) ** 2 + (Y - pos[k, 1]) ** 2 > (radii[k] + rho_r + 0.1) ** 2
+    labels, _ = ndimage.label(free)
+    return labels, np.array([xs[0], ys[0]])
+
+
+def connected_peel_order(problem, goal_tol: float, mate_tol: float) -> list[int]:
+    """Like :func:`goal_peel_order`, but a part comes off only if the robot, at a free contact
+    point beside its goal, is in the largest component of its free space among the goals still
+    present: placing the parts in the reverse order never leaves the robot shut in a pocket of
+    the assembly. Falls back to the plain peel when no part qualifies."""
+    n = problem.n_parts
+    G, R, rho_r, box = problem.goals, problem.radii, problem.robot_radius, problem.box
+    res = max(0.25, min(1.0, float(R.min()) / 3))
+    present = np.ones(n, dtype=bool)
+    order: list[int] = []
+    ang = np.linspace(0, 2 * np.pi, 180, endpoint=False)
+    U = np.stack([np.cos(ang), np.sin(ang)], axis=1)
+    while present.any():
+        labels, origin = robot_free_space(box, rho_r, G, R, present, res)
+        sizes = np.bincount(labels.ravel())
+        sizes[0] = 0
+        main = int(np.argmax(sizes))
+        best, arg = 0.0, -1
+        for i in np.flatnonzero(present):
+            if contact_freedom(i, G, R, present, box, rho_r, 2 * goal_tol, goal_tol, mate_tol) <= 0:
+                continue
+            pts = G[i] + (R[i] + rho_r + 0.3) * U
+            idx = np.round((pts - origin) / res).astype(int)
+            ok = (idx[:, 0] >= 0) & (idx[:, 0] < labels.shape[0]) & (idx[:, 1] >= 0) & (idx[:, 1] < labels.shape[1])
+            lab = np.zeros(len(pts), dtype=int)
+            lab[ok] = labels[idx[ok, 0], idx[ok, 1]]
+            score = float((lab == main).sum())
+            if score > best:
+                best, arg = score, int(i)
+        if arg < 0:
+            rest, _ = goal_peel_order(problem, goal_tol, mate_tol)
+            order += [i for i in rest if present[i] and i not in order]
+            order += [int(i) for i in np.flatnonzero(present) if int(i) not in order]
+            break
+        order.append(arg)
+        present[arg] = False
+    return order
 
 
 def parking_spot(j: int, P: np.ndarray, G: np.ndarray, R: np.ndarray, rho_r: float, box: np.ndarray,
@@ -145,6 +199,42 @@ class _Run:
             return K.R_STEP_BUDGET
         return -1
 
+    def mate_segment(self, m: int) -> int:
+        """Mate-part on part m, retried with a larger k2 when blocked; returns the cause."""
+        cause = K.C_NONE
+        for k2 in (self.p.k2, self.p.k2 * 4.0):
+            cause = self.segment(K.MODE_MATE, m, self.G, k2, self.p.k3, 1.0, 0.0)
+            if cause == K.C_CONTACT:
+                break
+            self.event(K.MODE_MATE, K.MODE_MATE, m, K.R_MATE_RETRY, cause)
+        return cause
+
+    def mate(self, m: int) -> bool:
+        """Bring the robot into contact with part m. When mate-part is blocked (a spurious
+        minimum of phi_m behind other parts), hop: mate-part on a part nearer to m (without
+        moving it), then try m again, up to 2N hops."""
+        cause = self.mate_segment(m)
+        tried: set[int] = set()
+        hops = 0
+        while cause != K.C_CONTACT and hops < 2 * self.n:
+            dm = float(np.linalg.norm(self.r - self.P[m]))
+            cand = [(float(np.linalg.norm(self.r - self.P[j])), j) for j in range(self.n)
+                    if j != m and j not in tried and float(np.linalg.norm(self.P[j] - self.P[m])) < dm - 1.0]
+            if not cand:
+                break
+            _, j = min(cand)
+            tried.add(j)
+            hops += 1
+            self.event(K.MODE_MATE, K.MODE_MATE, j, K.R_MATE_RETRY, cause)
+            if self.mate_segment(j) == K.C_CONTACT:
+                tried.clear()
+                tried.add(j)
+            cause = self.mate_segment(m)
+        if cause != K.C_CONTACT:
+            self.event(K.MODE_MATE, K.MODE_NEXT, m, K.R_MATE_BLOCKED, cause)
+            return False
+        return True
+
     def tow(self, m: int, target: np.ndarray, tol: float) -> bool:
         """One step of the plan: mate with part m, then tow it to ``target`` (escalating k2 on
         a blocked mate, k3 on a move that stops short). True when the part ends within tol."""
@@ -156,16 +246,9 @@ class _Run:
                 self.pi_budget = K.assembly_error(self.P, self.G)
             self.switches += 1
             self.event(K.MODE_NEXT, K.MODE_MATE, m, K.R_SELECTED, K.C_NONE)
-            cause = K.C_NONE
-            for k2 in (p.k2, p.k2 * 4.0, p.k2 * 16.0):
-                cause = self.segment(K.MODE_MATE, m, self.G, k2, p.k3, 1.0, 0.0)
-                if cause == K.C_CONTACT:
-                    break
-                self.event(K.MODE_MATE, K.MODE_MATE, m, K.R_MATE_RETRY, cause)
-            if cause != K.C_CONTACT:
-                self.event(K.MODE_MATE, K.MODE_NEXT, m, K.R_MATE_BLOCKED, cause)
+            if not self.mate(m):
                 return False
-            self.event(K.MODE_MATE, K.MODE_MOVE, m, K.R_MATED, cause)
+            self.event(K.MODE_MATE, K.MODE_MOVE, m, K.R_MATED, K.C_CONTACT)
             Gm = self.P.copy() if p.own_error else self.G.copy()
             Gm[m] = target
             cg = math.hypot(self.P[m, 0] - self.r[0], self.P[m, 1] - self.r[1])
@@ -202,7 +285,7 @@ def run_sequenced(problem, p):
     run = _Run(problem, p)
     n = run.n
     P, G, R, rho_r = run.P, run.G, run.R, run.rho_r
-    order, _ = goal_peel_order(problem, p.goal_tol, p.mate_tol)
+    order = connected_peel_order(problem, p.goal_tol, p.mate_tol)
     queue = list(reversed(order))
     queue += [i for i in range(n) if i not in queue]  # parts the peel could not take: last
     fails = np.zeros(n, dtype=int)
@@ -241,6 +324,19 @@ def run_sequenced(problem, p):
             continue
         before = P[i].copy()
         ok = run.tow(i, G[i], tol)
+        near = float(np.linalg.norm(P[i] - G[i])) < 2 * (R[i] + rho_r)
+        placed = ~avoid
+        placed[i] = False
+        if not ok and near and placed.any() and run.budget_reason() < 0:
+            # stopped short beside its goal, the robot on the wrong side: back the part out
+            # away from the placed parts and come in again
+            u = G[i] - P[placed].mean(axis=0)
+            u /= max(float(np.linalg.norm(u)), 1e-9)
+            stage = G[i] + u * (2 * R[i] + 2 * rho_r)
+            stage = np.clip(stage, run.box[[0, 2]] + R[i] + 1.0, run.box[[1, 3]] - R[i] - 1.0)
+            run.tow(i, stage, 1.0)
+            if run.budget_reason() < 0:
+                ok = run.tow(i, G[i], tol)
         if ok:
             fails[:] = np.minimum(fails, p.seq_attempts - 1)  # a placement may unblock a failed part
             stuck_rounds = 0
