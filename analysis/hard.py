@@ -97,9 +97,10 @@ if planner in policies:
         if len(sub):
             k, n = int(sub["success"].sum()), len(sub)
             lo, hi = wilson_interval(k, n)
+            verdict = "met" if k / n >= need else "NOT met"
             statements.append(
                 f"planner at fill {'/'.join(f'{f:g}' for f in fills)} (instances not proved infeasible): {k}/{n} "
-                f"= {k / n:.0%} (95 % CI {lo:.0%}-{hi:.0%}); target {need:.0%}: {'met' if k / n >= need else 'NOT met'}.")
+                f"= {k / n:.0%} (95 % CI {lo:.0%}-{hi:.0%}); target {need:.0%}: {verdict}.")
     n20 = pl[pl["n_parts"] == pl["n_parts"].max()]
     statements.append(f"planner compute at N = {n20['n_parts'].max()}: mean {n20['compute_s'].mean():.2f} s, "
                       f"max {n20['compute_s'].max():.2f} s a run (one core).")

@@ -28,8 +28,11 @@ def settings(params: Params, n_parts: int) -> K.Settings:
 
 
 def simulate(problem: Problem, params: Params | None = None) -> RunResult:
-    """Run the hybrid automaton on ``problem`` until it terminates."""
+    """Run the hybrid automaton on ``problem`` until it terminates (the ``reactive`` method;
+    :func:`pipeline.solve.solve` runs whichever method the parameters name)."""
     p = params or Params()
+    if p.method != "reactive":
+        raise ValueError(f"simulate runs the reactive method, not {p.method!r}: use pipeline.solve.solve")
     trace, events, summary = K.run_automaton(
         np.ascontiguousarray(problem.box),
         problem.robot_radius,
@@ -39,6 +42,11 @@ def simulate(problem: Problem, params: Params | None = None) -> RunResult:
         np.ascontiguousarray(problem.goals),
         settings(p, problem.n_parts),
     )
+    return summary_result(problem, trace, events, summary)
+
+
+def summary_result(problem: Problem, trace: np.ndarray, events: np.ndarray, summary: K.Summary) -> RunResult:
+    """The RunResult of a kernel run (or of the sequenced executive, which logs the same way)."""
     return RunResult.from_paths(
         problem,
         termination=REASONS[summary.termination],
