@@ -29,16 +29,20 @@ def _umask() -> int:
     return mask
 
 
+def _temp_beside(path: Path, suffix: str = ".tmp") -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=suffix, dir=path.parent)
+    os.fchmod(fd, 0o666 & ~_umask())
+    os.close(fd)
+    return Path(name)
+
+
 @contextlib.contextmanager
 def atomic_path(path: Path, suffix: str = ".tmp") -> Iterator[Path]:
     """Yield a temporary path beside ``path``; on a clean exit it replaces ``path``, on an error
     it is removed.
     """
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=suffix, dir=path.parent)
-    os.fchmod(fd, 0o666 & ~_umask())
-    os.close(fd)
-    tmp = Path(name)
+    tmp = _temp_beside(path, suffix)
     try:
         yield tmp
         os.replace(tmp, path)
@@ -51,6 +55,38 @@ def write_parquet(df: pd.DataFrame, path: Path) -> None:
     """Write a table atomically (zstd; no pandas index)."""
     with atomic_path(path) as tmp:
         pq.write_table(pa.Table.from_pandas(df, preserve_index=False), tmp, compression="zstd")
+
+
+class ParquetAppender:
+    """One table written chunk by chunk (a row group each), so no caller holds it whole; it
+    appears under ``path`` only on ``commit()``. Later chunks take the first chunk's schema.
+    A single chunk gives the same bytes as ``write_parquet``.
+    """
+
+    def __init__(self, path: Path):
+        self.path = path
+        self.tmp = _temp_beside(path)
+        self.writer: pq.ParquetWriter | None = None
+
+    def write(self, df: pd.DataFrame) -> None:
+        schema = self.writer.schema_arrow if self.writer is not None else None
+        table = pa.Table.from_pandas(df, schema=schema, preserve_index=False)
+        if self.writer is None:
+            self.writer = pq.ParquetWriter(self.tmp, table.schema, compression="zstd")
+        self.writer.write_table(table)
+
+    def commit(self) -> None:
+        if self.writer is None:
+            self.write(pd.DataFrame())
+        assert self.writer is not None
+        self.writer.close()
+        os.replace(self.tmp, self.path)
+
+    def discard(self) -> None:
+        if self.writer is not None:
+            self.writer.close()
+        with contextlib.suppress(OSError):
+            self.tmp.unlink(missing_ok=True)
 
 
 def write_bytes(content: bytes, path: Path) -> None:

@@ -96,7 +96,7 @@ class Settings(NamedTuple):
 
 
 class Summary(NamedTuple):
-    """What ``run_automaton`` reports besides the trace and the events."""
+    """What ``run_automaton`` reports besides the trace and the events (``summary_of`` its array)."""
 
     termination: int  # R_*: the reason of the terminal event
     steps: int
@@ -106,6 +106,11 @@ class Summary(NamedTuple):
     t_final: float
     pi_budget: float
     evaluations: int
+
+
+def summary_of(a: np.ndarray) -> Summary:
+    """The named Summary of ``run_automaton``'s summary array (plain Python, not compiled)."""
+    return Summary(int(a[0]), int(a[1]), int(a[2]), float(a[3]), float(a[4]), float(a[5]), float(a[6]), int(a[7]))
 
 
 # --------------------------------------------------------------------------------------
@@ -752,7 +757,7 @@ def run_automaton(
 ):
     """Run one assembly to termination.
 
-    Returns (trace, events, Summary): trace rows are [step, t, mode, active, robot_x,
+    Returns (trace, events, summary): ``summary_of(summary)`` names it; trace rows are [step, t, mode, active, robot_x,
     robot_y, part_x/part_y for each part..., active potential, min clearance]; event rows
     are [step, t, from_mode, to_mode, part, reason, cause] (pipeline.trajectory names both).
 
@@ -872,5 +877,15 @@ def run_automaton(
     trace, nt = _log_state(trace, nt, step, t, MODE_DONE, -1, r[0], r[1], P, logphi, cl)
     if pi_budget < 0.0:
         pi_budget = assembly_error(P, G)
-    summary = Summary(int(events[ne - 1, 5]), step, switches, stats[0], stats[1], t, pi_budget, int(stats[5]))
+    # an array, made a Summary by ``summary_of`` outside: numba boxing a namedtuple segfaults when
+    # a Ctrl-C is pending as the kernel returns (an array boxes without calling Python)
+    summary = np.empty(8)
+    summary[0] = events[ne - 1, 5]
+    summary[1] = step
+    summary[2] = switches
+    summary[3] = stats[0]
+    summary[4] = stats[1]
+    summary[5] = t
+    summary[6] = pi_budget
+    summary[7] = stats[5]
     return trace[:nt].copy(), events[:ne].copy(), summary

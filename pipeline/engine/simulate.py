@@ -42,7 +42,7 @@ def simulate(problem: Problem, params: Params | None = None) -> RunResult:
         np.ascontiguousarray(problem.goals),
         settings(p, problem.n_parts),
     )
-    return summary_result(problem, trace, events, summary)
+    return summary_result(problem, trace, events, K.summary_of(summary))
 
 
 def summary_result(problem: Problem, trace: np.ndarray, events: np.ndarray, summary: K.Summary) -> RunResult:

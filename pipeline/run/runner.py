@@ -18,6 +18,7 @@ killed) leaves only whole files; running it again keeps the finished runs and re
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import json
 import shutil
 import tempfile
@@ -113,10 +114,8 @@ def execute_run(task: tuple[RunSpec, Outputs]) -> dict[str, Any]:
         write_run_recording(spec, res, path, connect=out.live)
     return {
         "run": tables.run_row(spec, res),
-        "bodies": tables.bodies_frame(spec).to_dict("list"),
-        "events": tables.events_frame(spec, res)
-        .astype({c: str for c in ("from_mode", "to_mode", "reason", "cause")})
-        .to_dict("list"),
+        "bodies": tables.bodies_record(spec),
+        "events": tables.events_record(spec, res),
         "compute_s": compute_s,
     }
 
@@ -138,11 +137,11 @@ def _read_checkpoint(path: Path, fingerprint: str) -> dict[str, Any] | None:
     return blob if blob.get("fingerprint") == fingerprint else None
 
 
-def prepare_directory(study: Study, out: Outputs, fresh: bool) -> None:
+def prepare_directory(study: Study, out: Outputs, fresh: bool, fp: str | None = None) -> None:
     """Create or check the study directory; refuse to mix results of different studies."""
     d = out.directory
     meta = d / "study.json"
-    fp = study.fingerprint()
+    fp = fp or study.fingerprint()
     if fresh and d.exists():
         for name in ("states", "recordings", ".checkpoints"):
             shutil.rmtree(d / name, ignore_errors=True)
@@ -185,21 +184,23 @@ def run_study(
 
 def _run_study(study: Study, out: Outputs, executor: Executor, fresh: bool,
                on_progress: Callable[[str, dict[str, Any] | None, bool], None] | None) -> StudyOutcome:
-    prepare_directory(study, out, fresh)
     fp = study.fingerprint()
-    records: dict[str, dict[str, Any]] = {}
+    prepare_directory(study, out, fresh, fp)
+    # only the finished runs' ids are held: their rows are read back from the checkpoints
+    # when the tables are built, chunk by chunk, so memory does not grow with the study
+    finished: set[str] = set()
     todo: list[RunSpec] = []
     for spec in study.runs:
         rec = _read_checkpoint(_checkpoint_path(out, spec.run_id), fp)
         have_states = not out.states or (out.states_dir / f"{spec.run_id}.parquet").exists()
         have_rec = not out.record or (out.recordings_dir / f"{spec.run_id}.rrd").exists()
         if rec is not None and have_states and have_rec:
-            records[spec.run_id] = rec
+            finished.add(spec.run_id)
             if on_progress:
                 on_progress(spec.run_id, rec["run"], True)
         else:
             todo.append(spec)
-    reused = len(records)
+    reused = len(finished)
     failed: list[tuple[str, str]] = []
     for (spec, _), rec, exc in executor.run(execute_run, [(s, out) for s in todo]):
         if exc is not None:
@@ -210,30 +211,62 @@ def _run_study(study: Study, out: Outputs, executor: Executor, fresh: bool,
         for rel, content in rec.pop("files", {}).items():
             io.write_bytes(content, out.directory / rel)
         _write_checkpoint(out, fp, rec)
-        # through JSON as a resumed run would be: the same types either way, so resumed
-        # and uninterrupted studies give the same tables
-        records[spec.run_id] = json.loads(json.dumps(rec, allow_nan=True))
+        finished.add(spec.run_id)
         if on_progress:
             on_progress(spec.run_id, rec["run"], False)
-    runs = build_tables(study, out, records)
+    runs = build_tables(study, out, finished, fp)
     return StudyOutcome(study, out.directory, runs, reused, len(todo) - len(failed), failed)
 
 
-def build_tables(study: Study, out: Outputs, records: dict[str, dict[str, Any]]) -> pd.DataFrame:
-    """Combine the per-run records in study order into the study's tables."""
-    order = [s.run_id for s in study.runs if s.run_id in records]
-    runs = pd.DataFrame([records[i]["run"] for i in order])
-    bodies = pd.concat([pd.DataFrame(records[i]["bodies"]) for i in order], ignore_index=True) \
-        if order else pd.DataFrame()
-    events = pd.concat([pd.DataFrame(records[i]["events"]) for i in order], ignore_index=True) \
-        if order else pd.DataFrame()
+TABLE_CHUNK = 2000  # runs per row group of the study tables (a study this size is one chunk)
+
+
+def _table_chunk(records: list[dict[str, Any]]) -> dict[str, pd.DataFrame]:
+    """The four tables' rows of some runs, in bulk: one DataFrame per table, not per run."""
+    def concat(key: str) -> pd.DataFrame:
+        cols = list(records[0][key]) if records else []
+        return pd.DataFrame({c: list(itertools.chain.from_iterable(r[key][c] for r in records)) for c in cols})
+
+    events = concat("events")
     if len(events):
         for c, dtype in (("from_mode", tables.MODE_TYPE), ("to_mode", tables.MODE_TYPE),
                          ("reason", tables.REASON_TYPE), ("cause", tables.CAUSE_TYPE)):
             events[c] = events[c].astype(dtype)
-    timings = pd.DataFrame({"run_id": order, "compute_s": [records[i]["compute_s"] for i in order]})
-    io.write_parquet(runs, out.directory / "runs.parquet")
-    io.write_parquet(bodies, out.directory / "bodies.parquet")
-    io.write_parquet(events, out.directory / "events.parquet")
-    io.write_parquet(timings, out.directory / "timings.parquet")
-    return runs
+    return {
+        "runs": pd.DataFrame([r["run"] for r in records]),
+        "bodies": concat("bodies"),
+        "events": events,
+        "timings": pd.DataFrame({"run_id": [r["run"]["run_id"] for r in records],
+                                 "compute_s": [r["compute_s"] for r in records]}),
+    }
+
+
+def build_tables(study: Study, out: Outputs, finished: set[str], fp: str) -> pd.DataFrame:
+    """Combine the finished runs' checkpoints, in study order, into the study's tables.
+
+    Records are read back from the checkpoints (as a resumed run's would be: the same types
+    either way, so resumed and uninterrupted studies give the same tables) and written
+    ``TABLE_CHUNK`` runs at a time; the runs table is returned whole (one row a run).
+    """
+    order = [s.run_id for s in study.runs if s.run_id in finished]
+    names = ("runs", "bodies", "events", "timings")
+    writers = {name: io.ParquetAppender(out.directory / f"{name}.parquet") for name in names}
+    runs: list[pd.DataFrame] = []
+    try:
+        for start in range(0, max(1, len(order)), TABLE_CHUNK):
+            chunk = order[start:start + TABLE_CHUNK]
+            records = [_read_checkpoint(_checkpoint_path(out, rid), fp) for rid in chunk]
+            if any(r is None for r in records):
+                raise InputError(f"{out.checkpoints_dir}: a checkpoint vanished while the tables were built "
+                                 "(another writer?); run the same command again")
+            frames = _table_chunk([r for r in records if r is not None])
+            for name in names:
+                writers[name].write(frames[name])
+            runs.append(frames["runs"])
+        for name in names:
+            writers[name].commit()
+    except BaseException:
+        for w in writers.values():
+            w.discard()
+        raise
+    return pd.concat(runs, ignore_index=True) if len(runs) > 1 else runs[0]

@@ -17,7 +17,7 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from pipeline.model.feasibility import feasibility
+from pipeline.model.feasibility import Verdict, feasibility
 from pipeline.model.generator import goal_density, workspace_fill
 from pipeline.model.study import RunSpec
 from pipeline.trajectory import CAUSES, MODES, REASONS, RunResult, event_columns, state_columns
@@ -63,7 +63,7 @@ def run_row(spec: RunSpec, res: RunResult) -> dict:
     })
     # issue 10: the benchmark's dimensions and the feasibility verdict (added after every
     # existing column, so no existing value changes)
-    verdict = feasibility(p, spec.params.goal_tol, spec.params.mate_tol)
+    verdict = _feasibility(spec)
     row.update({
         "fill": workspace_fill(p),
         "layout": spec.layout,
@@ -71,6 +71,22 @@ def run_row(spec: RunSpec, res: RunResult) -> dict:
         "feasibility_check": verdict.check,
     })
     return row
+
+
+_VERDICTS: dict[tuple, Verdict] = {}
+
+
+def _feasibility(spec: RunSpec) -> Verdict:
+    """The feasibility verdict, once per instance and process (a sweep runs each instance at
+    every grid point; the check costs milliseconds, the row microseconds)."""
+    p, q = spec.problem, spec.params
+    key = (p.box.tobytes(), p.robot_radius, p.robot_start.tobytes(), p.radii.tobytes(), p.starts.tobytes(),
+           p.goals.tobytes(), q.goal_tol, q.mate_tol)
+    if key not in _VERDICTS:
+        if len(_VERDICTS) > 4096:
+            _VERDICTS.clear()
+        _VERDICTS[key] = feasibility(p, q.goal_tol, q.mate_tol)
+    return _VERDICTS[key]
 
 
 def bodies_frame(spec: RunSpec) -> pd.DataFrame:
@@ -85,6 +101,41 @@ def bodies_frame(spec: RunSpec) -> pd.DataFrame:
         "goal_x": np.r_[np.nan, p.goals[:, 0]],
         "goal_y": np.r_[np.nan, p.goals[:, 1]],
     })
+
+
+def bodies_record(spec: RunSpec) -> dict[str, list]:
+    """``bodies_frame`` as plain lists (what a run's checkpoint holds): no pandas per run."""
+    p = spec.problem
+    n = p.n_parts
+    return {
+        "run_id": [spec.run_id] * (n + 1),
+        "body": ["robot"] + [f"part{i}" for i in range(n)],
+        "radius": np.r_[p.robot_radius, p.radii].tolist(),
+        "start_x": np.r_[p.robot_start[0], p.starts[:, 0]].tolist(),
+        "start_y": np.r_[p.robot_start[1], p.starts[:, 1]].tolist(),
+        "goal_x": np.r_[np.nan, p.goals[:, 0]].tolist(),
+        "goal_y": np.r_[np.nan, p.goals[:, 1]].tolist(),
+    }
+
+
+def events_record(spec: RunSpec, res: RunResult) -> dict[str, list]:
+    """``events_frame`` as plain lists with the categories as names (what a checkpoint holds)."""
+    ev = event_columns(res.events)
+    rows = len(res.events)
+
+    def names(col: str, vocabulary: tuple[str, ...]) -> list[str]:
+        return [vocabulary[c] for c in ev[col].astype(np.int64).tolist()]
+
+    return {
+        "run_id": [spec.run_id] * rows,
+        "step": ev["step"].astype(np.int64).tolist(),
+        "t": ev["t"].tolist(),
+        "from_mode": names("from_mode", MODES),
+        "to_mode": names("to_mode", MODES),
+        "part": ev["part"].astype(np.int64).tolist(),
+        "reason": names("reason", REASONS),
+        "cause": names("cause", CAUSES),
+    }
 
 
 def events_frame(spec: RunSpec, res: RunResult) -> pd.DataFrame:
