@@ -3,6 +3,7 @@ worker killed mid-sweep costs nothing but a retry."""
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import signal
@@ -27,9 +28,13 @@ def cli(args, **kw):
     return subprocess.run([sys.executable, "-m", "pipeline", *args], capture_output=True, text=True, **kw)
 
 
-@pytest.fixture
-def cluster(tmp_path):
-    """A scheduler and two single-threaded worker processes (no nanny: a killed worker stays dead)."""
+def start_cluster(tmp_path, hide: Path | None = None):
+    """A scheduler and two single-threaded worker processes (no nanny: a killed worker stays dead).
+
+    With ``hide``, each worker runs as if on a host of its own: in a mount namespace where
+    ``hide`` (the client's side of the file system) is an empty tmpfs, with a scratch directory
+    and TMPDIR of its own.
+    """
     sched_file = tmp_path / "scheduler.json"
     procs = [subprocess.Popen([DASK, "scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
                                "--scheduler-file", str(sched_file)],
@@ -39,9 +44,17 @@ def cluster(tmp_path):
         while not sched_file.exists() and time.time() - t0 < 60:
             time.sleep(0.1)
         address = json.loads(sched_file.read_text())["address"]
-        workers = [subprocess.Popen([DASK, "worker", address, "--host", "127.0.0.1", "--nthreads", "1",
-                                     "--no-nanny", "--no-dashboard"],
-                                    stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL) for _ in range(2)]
+        workers = []
+        for k in range(2):
+            cmd = [DASK, "worker", address, "--host", "127.0.0.1", "--nthreads", "1", "--no-nanny", "--no-dashboard"]
+            env = dict(os.environ)
+            if hide is not None:
+                scratch = Path(f"/tmp/disk-assembly-host{k}-{os.getpid()}")
+                scratch.mkdir(exist_ok=True)
+                env["TMPDIR"] = str(scratch)
+                cmd = ["unshare", "--mount", "sh", "-c", f'mount -t tmpfs tmpfs "{hide}" && exec "$@"', "sh",
+                       *cmd, "--local-directory", str(scratch)]
+            workers.append(subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env))
         procs += workers
         from distributed import Client
 
@@ -52,6 +65,11 @@ def cluster(tmp_path):
         for p in procs[::-1]:
             p.kill()
             p.wait()
+
+
+@pytest.fixture
+def cluster(tmp_path):
+    yield from start_cluster(tmp_path)
 
 
 def test_dask_sweep_equals_local(tmp_path, cluster):
@@ -92,3 +110,61 @@ def test_a_killed_worker_loses_only_its_run(tmp_path, cluster):
     ref = cli([*BIG, "--out", str(tmp_path / "local")])
     assert ref.returncode == 0, ref.stderr
     pd.testing.assert_frame_equal(runs, pd.read_parquet(tmp_path / "local" / "runs.parquet"))
+
+
+def test_a_batch_whose_worker_dies_reruns_only_its_unfinished_runs(tmp_path, cluster):
+    from pipeline.run.executors import DaskExecutor
+
+    address, workers = cluster
+    log = tmp_path / "executions.log"
+
+    def slow(i):  # defined here, so Dask ships it by value
+        import time as _t
+
+        with open(log, "a") as f:
+            f.write(f"{i}\n")
+        _t.sleep(0.1)
+        return i * i
+
+    got = []
+    for item, result, exc in DaskExecutor(address, jobs=2, retries=3, batch=8).run(slow, range(40)):
+        assert exc is None
+        got.append((item, result))
+        if len(got) == 6:
+            workers[0].send_signal(signal.SIGKILL)
+            workers[0].wait()
+    assert sorted(got) == [(i, i * i) for i in range(40)]  # every run reported once
+    runs = [int(x) for x in log.read_text().split()]
+    again = sorted(i for i in set(runs) if runs.count(i) > 1)
+    # only what the killed worker had not reported yet may run again: the run in progress and
+    # the outcomes still on their way (one batch of 8 was in its hands, and had reported some)
+    assert len(runs) - 40 <= 2 and len(again) <= 2, again
+
+
+def test_two_hosts_each_with_its_own_scratch_and_no_view_of_the_output(tmp_path):
+    client_side = tmp_path / "client"
+    client_side.mkdir()
+    (tmp_path / "cluster").mkdir()
+    gen = start_cluster(tmp_path / "cluster", hide=client_side)
+    address, workers = next(gen)
+    try:
+        from distributed import Client
+
+        (client_side / "marker").write_text("only the client sees this")
+        with Client(address, timeout="30s") as c:
+            seen = c.run(lambda: (os.path.exists(str(client_side / "marker")), os.environ.get("TMPDIR")))
+        assert len(seen) == 2 and all(not visible for visible, _ in seen.values())
+        assert len({scratch for _, scratch in seen.values()}) == 2  # a scratch directory each
+        out = client_side / "dask"
+        remote = cli([*SMALL, "--out", str(out), "--executor", "dask", "--scheduler", address, "--record"])
+        assert remote.returncode == 0, remote.stderr
+        local = cli([*SMALL, "--out", str(client_side / "local"), "--record"])
+        assert local.returncode == 0, local.stderr
+        a, b = read_all(client_side / "local"), read_all(out)
+        assert a.keys() == b.keys()
+        for k in a:
+            assert a[k] == b[k], k
+        assert len(list((out / "recordings").glob("*.rrd"))) == 8  # written by the client from the workers' bytes
+    finally:
+        with contextlib.suppress(StopIteration):
+            next(gen)

@@ -59,6 +59,9 @@ JobsOpt = Annotated[int | None, typer.Option("--jobs", "-j", min=1, help="Worker
                                              rich_help_panel=_EX)]
 RetriesOpt = Annotated[int, typer.Option("--retries", min=0, help="Times a run is retried when it fails or its "
                                          "worker dies.", rich_help_panel=_EX)]
+BatchOpt = Annotated[int | None, typer.Option(
+    "--batch", min=1, help="Runs per Dask task \\[default: sized to about 1 s of work from the measured run "
+    "times].", rich_help_panel=_EX)]
 SetOpt = Annotated[list[str] | None, typer.Option(
     "--set", help="Override a parameter, KEY=VALUE (repeatable), e.g. --set k3=32.")]
 FreshOpt = Annotated[bool, typer.Option("--fresh", help="Discard earlier results in the output directory.")]

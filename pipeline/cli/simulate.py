@@ -8,6 +8,7 @@ from typing import Annotated, Any
 import typer
 
 from pipeline.cli.common import (
+    BatchOpt,
     ExecutorOpt,
     FreshOpt,
     JobsOpt,
@@ -64,6 +65,7 @@ def simulate(
     scheduler: SchedulerOpt = None,
     shared_dir: SharedDirOpt = False,
     retries: RetriesOpt = 3,
+    batch: BatchOpt = None,
     quiet: QuietOpt = False,
 ) -> None:
     """Simulate a study (default: the paper's) and write its tables under [bold]runs/<study>/[/bold].
@@ -102,7 +104,7 @@ def simulate(
             if serve_web:
                 err.print(f"web viewer: {viewers.web_viewer_url(live, web_port)}", highlight=False,
                           soft_wrap=True)
-    ex = make_executor(executor, scheduler, jobs, len(st.runs), retries)
+    ex = make_executor(executor, scheduler, jobs, len(st.runs), retries, batch)
     outputs = Outputs(target, states=states, record=record, live=live,
                       shared=workers_share_output(executor, scheduler, shared_dir))
     result = run_with_progress(st, outputs, ex, fresh=fresh, quiet=quiet, err=err)

@@ -8,6 +8,7 @@ from typing import Annotated
 import typer
 
 from pipeline.cli.common import (
+    BatchOpt,
     ExecutorOpt,
     FreshOpt,
     JobsOpt,
@@ -37,6 +38,7 @@ def sweep(
     shared_dir: SharedDirOpt = False,
     jobs: JobsOpt = None,
     retries: RetriesOpt = 3,
+    batch: BatchOpt = None,
     fresh: FreshOpt = False,
     states: Annotated[bool, typer.Option("--states/--no-states", help="Write the per-step states tables.")] = False,
     record: Annotated[bool, typer.Option("--record/--no-record", help="Write a Rerun recording per run (needs no --states; `disk-assembly log` can make them later from states tables).")] = False,
@@ -66,7 +68,7 @@ def sweep(
             parsed[key] = values
         st = sweep_study(study, parsed, seeds, overrides(sets))
     target = out_dir or Path("runs") / st.name
-    ex = make_executor(executor, scheduler, jobs, len(st.runs), retries)
+    ex = make_executor(executor, scheduler, jobs, len(st.runs), retries, batch)
     if record:
         from pipeline.sinks import recording  # noqa: F401 - imported before the workers fork
     outputs = Outputs(target, states=states, record=record,

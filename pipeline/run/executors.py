@@ -7,6 +7,7 @@ tables do not depend on which executor ran them or how fast.
 
 from __future__ import annotations
 
+import contextlib
 import multiprocessing as mp
 import os
 import signal
@@ -103,19 +104,82 @@ class LocalExecutor:
             pool.shutdown(wait=True, cancel_futures=True)
 
 
+class RunFailed(Exception):
+    """A run's exception as it crossed a process boundary (its type name kept in the message)."""
+
+
+class BatchSizer:
+    """How many runs go into the next task: enough for about ``target_s`` of work, learned
+    from the run times measured so far, and small enough that every worker stays busy to the
+    end. Before any run time is known, one run a task probes it. ``fixed`` forces a size.
+    """
+
+    def __init__(self, target_s: float = 1.0, fixed: int | None = None):
+        self.target_s = target_s
+        self.fixed = fixed
+        self.total = 0.0
+        self.count = 0
+
+    def observe(self, seconds: float) -> None:
+        self.total += seconds
+        self.count += 1
+
+    def size(self, remaining: int, workers: int) -> int:
+        if self.fixed is not None:
+            return max(1, self.fixed)
+        if self.count == 0:
+            return 1
+        mean = max(self.total / self.count, 1e-4)
+        share = -(-remaining // (2 * max(1, workers)))  # ceil: the tail still reaches every worker
+        return max(1, min(round(self.target_s / mean), share))
+
+
+def _dask_batch(fn: Callable[[Any], Any], batch: list[tuple[int, Any]], queue_name: str, done_name: str) -> int:
+    """A Dask task: run a batch, putting each run's outcome on the client's queue as it finishes
+    (so results stream back run by run). A batch the scheduler re-runs (its worker died)
+    skips the runs the client already has, from the shared ``done`` variable."""
+    import time as _time
+
+    from distributed import Queue, Variable
+
+    queue = Queue(queue_name)
+    try:
+        done = set(Variable(done_name).get(timeout=5) or ())
+    except Exception:  # noqa: BLE001 - no variable yet: nothing done
+        done = set()
+    ran = 0
+    for index, item in batch:
+        if index in done:
+            continue
+        t0 = _time.perf_counter()
+        try:
+            outcome: tuple[Any, Exception | None] = (fn(item), None)
+        except Exception as exc:  # noqa: BLE001 - reported per run by the runner
+            outcome = (None, RunFailed(f"{type(exc).__name__}: {exc}"))
+        queue.put((index, outcome[0], outcome[1], _time.perf_counter() - t0))
+        ran += 1
+    return ran
+
+
 class DaskExecutor:
     """Runs on a Dask distributed cluster: an existing one (``address``) or a local one.
 
-    Tasks are submitted with ``pure=False`` (a rerun is a new task) and ``retries``: a task
-    that raises is retried, and a task whose worker dies is rescheduled by the scheduler up
-    to ``distributed.scheduler.allowed-failures`` times (set to ``retries`` here for a local
-    cluster). Results stream back in completion order.
+    Runs go to the workers in batches (tasks of about ``target_s`` of work, sized from the run
+    times measured so far; ``batch`` forces a size), which cuts the per-task overhead that
+    dominates short runs. Each run's outcome still streams back as soon as it is done, through
+    a Dask queue. A run that raises is retried up to ``retries`` times; when a batch's worker
+    dies, only the batch's runs that had not reported are run again (by the scheduler's own
+    rescheduling, which skips the finished ones, or by a new batch). Results come in
+    completion order; the runner restores study order.
     """
 
-    def __init__(self, address: str | None = None, jobs: int | None = None, retries: int = 3):
+    def __init__(self, address: str | None = None, jobs: int | None = None, retries: int = 3,
+                 batch: int | None = None, target_s: float = 1.0):
         self.address = address
         self.jobs = jobs or default_jobs()
         self.retries = retries
+        self.batch = batch
+        self.target_s = target_s
 
     def _client(self):
         try:
@@ -134,21 +198,77 @@ class DaskExecutor:
         return Client(cluster), cluster
 
     def run(self, fn, items):
-        from distributed import as_completed
+        import uuid
+        from collections import deque
+
+        from distributed import Queue, Variable
+        from distributed import wait as dask_wait
 
         items = list(items)
+        if not items:
+            return
         client, cluster = self._client()
+        key = uuid.uuid4().hex
+        queue, done_var = Queue(f"disk-assembly-{key}", client=client), Variable(f"disk-assembly-done-{key}",
+                                                                                  client=client)
+        workers = max(1, len(client.scheduler_info().get("workers", {})) or self.jobs)
+        sizer = BatchSizer(self.target_s, self.batch)
+        todo: deque[int] = deque(range(len(items)))
+        done: set[int] = set()
+        tries: dict[int, int] = {}
+        in_flight: dict[Any, list[int]] = {}
+        rechecked: set[Any] = set()
+        published = 0
+
+        def fail_or_retry(i: int, exc: BaseException) -> bool:
+            """True if run i is given up (report it), False if it goes back in the queue."""
+            tries[i] = tries.get(i, 0) + 1
+            if tries[i] > self.retries:
+                return True
+            todo.appendleft(i)
+            return False
+
         try:
-            futures = {client.submit(fn, item, pure=False, retries=self.retries): i for i, item in enumerate(items)}
-            for fut in as_completed(futures):
-                item = items[futures[fut]]
-                try:
-                    yield item, fut.result(), None
-                except (KeyboardInterrupt, SystemExit):
-                    raise
-                except Exception as exc:  # noqa: BLE001 - reported per run by the runner
-                    yield item, None, exc
+            while todo or in_flight:
+                while todo and len(in_flight) < 2 * workers:
+                    n = min(sizer.size(len(todo), workers), len(todo))
+                    idx = [todo.popleft() for _ in range(n)]
+                    fut = client.submit(_dask_batch, fn, [(i, items[i]) for i in idx], queue.name, done_var.name,
+                                        pure=False)
+                    in_flight[fut] = idx
+                with contextlib.suppress(TimeoutError):  # nothing finished in 50 ms: read the queue anyway
+                    dask_wait(list(in_flight), timeout=0.05, return_when="FIRST_COMPLETED")
+                finished = [f for f in in_flight if f.done()]
+                for i, result, exc, seconds in queue.get(batch=True):
+                    if i in done:
+                        continue  # reported twice: a batch re-run by the scheduler raced the variable
+                    if exc is not None and not fail_or_retry(i, exc):
+                        continue
+                    done.add(i)
+                    sizer.observe(seconds)
+                    yield items[i], result, exc
+                for fut in finished:
+                    idx = in_flight.pop(fut)
+                    waiting = set(todo)
+                    lost = [i for i in idx if i not in done and i not in waiting]
+                    if not lost:
+                        continue
+                    if fut.status == "finished" and fut not in rechecked:
+                        rechecked.add(fut)  # its outcomes were put before it returned: read them next round
+                        in_flight[fut] = lost
+                        continue
+                    why = (fut.exception() if fut.status == "error" else None) or RunFailed(
+                        "the batch ended without reporting these runs")
+                    for i in lost:
+                        if fail_or_retry(i, why):
+                            done.add(i)
+                            yield items[i], None, why
+                if len(done) - published >= max(1, workers):
+                    done_var.set(sorted(done))
+                    published = len(done)
         finally:
+            with contextlib.suppress(Exception):
+                done_var.delete()
             client.close()
             if cluster is not None:
                 cluster.close()
@@ -158,7 +278,8 @@ EXECUTORS = ("local", "dask")
 
 
 def make_executor(kind: str, scheduler: str | None = None, jobs: int | None = None, n_runs: int = 2,
-                  retries: int = 3, initializer: Callable[[], None] | None = None) -> Executor:
+                  retries: int = 3, initializer: Callable[[], None] | None = None,
+                  batch: int | None = None) -> Executor:
     """The executor a command line asks for (``local`` runs one run inline).
 
     ``initializer`` runs once in this process before local work starts (the runner's kernel
@@ -169,7 +290,7 @@ def make_executor(kind: str, scheduler: str | None = None, jobs: int | None = No
     if scheduler and kind != "dask":
         raise InputError("--scheduler: only with --executor dask")
     if kind == "dask":
-        return DaskExecutor(scheduler, jobs, retries)
+        return DaskExecutor(scheduler, jobs, retries, batch=batch)
     if n_runs <= 1 or jobs == 1:
         if initializer is not None:
             initializer()
