@@ -1,0 +1,156 @@
+"""Studies at scale (issue 12): overhead a run, Dask against the local pool, a 10 000-run sweep.
+
+Run: ``python benchmarks/bench_scale.py [--skip-big]`` (about 10 minutes on 2
+idle cores). Every figure is a whole `disk-assembly` process, as a user runs it:
+
+1. ``disk-assembly --help`` wall time (best of 5).
+2. The 600-run sweep (the paper study over k3 = 16, 24, 32, 48, ``--no-states --no-record``)
+   on the local pool: wall time, the runs' own compute time (``timings.parquet``: each run's
+   ``simulate()`` call) and the efficiency sum(compute_s) / (wall x cores).
+3. The same sweep through Dask on a cluster started beforehand (a scheduler and two one-thread
+   workers on 127.0.0.1): wall time and its ratio to the local pool's.
+4. A large sweep (the paper study over k1 x k3 x policy, 10 500 runs, states off) on that
+   cluster: wall, runs/s, the client's peak memory; killed after about 40 % and resumed (runs
+   kept, none run twice); its tables compared with the same sweep on the local pool.
+
+Writes ``benchmarks/scale.md``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+CLI = [sys.executable, "-m", "pipeline"]
+SWEEP_600 = ["sweep", "--study", "paper", "--grid", "k3=16,24,32,48", "--no-states", "--no-record", "-q"]
+SWEEP_BIG = ["sweep", "--study", "paper", "--grid", "k1=8,16,32,64,128", "--grid", "k3=16,20,24,32,40,48,64",
+             "--grid", "policy=corrected,annealed", "--no-states", "--no-record", "-q"]
+
+
+def wall(args: list[str], **kw) -> float:
+    t0 = time.perf_counter()
+    subprocess.run([*CLI, *args], check=True, **kw)
+    return time.perf_counter() - t0
+
+
+def compute_sum(out: Path) -> float:
+    import pandas as pd
+
+    return float(pd.read_parquet(out / "timings.parquet")["compute_s"].sum())
+
+
+def start_cluster(tmp: Path) -> tuple[str, list[subprocess.Popen]]:
+    dask = str(Path(sys.executable).parent / "dask")
+    sched = tmp / "scheduler.json"
+    procs = [subprocess.Popen([dask, "scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
+                               "--scheduler-file", str(sched)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)]
+    while not sched.exists():
+        time.sleep(0.1)
+    address = json.loads(sched.read_text())["address"]
+    for _ in range(2):
+        procs.append(subprocess.Popen([dask, "worker", address, "--host", "127.0.0.1", "--nthreads", "1",
+                                       "--no-dashboard"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+    from distributed import Client
+
+    with Client(address, timeout="30s") as c:
+        c.wait_for_workers(2, timeout=60)
+    return address, procs
+
+
+def peak_rss_mb(args: list[str], kill_after: float | None = None) -> tuple[float, float, int]:
+    """(wall s, the process's peak RSS in MB, exit status) of one CLI process."""
+    t0 = time.perf_counter()
+    proc = subprocess.Popen([*CLI, *args], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    if kill_after is not None:
+        try:
+            proc.wait(timeout=kill_after)
+        except subprocess.TimeoutExpired:
+            proc.send_signal(signal.SIGKILL)
+    _, status, usage = os.wait4(proc.pid, 0)
+    return time.perf_counter() - t0, usage.ru_maxrss / 1024, os.waitstatus_to_exitcode(status)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--skip-big", action="store_true", help="only --help and the 600-run sweep")
+    a = ap.parse_args()
+    cores = len(os.sched_getaffinity(0))
+    lines = ["# Studies at scale", "",
+             f"`python benchmarks/bench_scale.py` on {platform.machine()}, {cores} cores, "
+             f"{time.strftime('%Y-%m-%d %H:%M')}, load average before: {os.getloadavg()[0]:.2f}.", ""]
+    help_s = min(wall(["--help"], stdout=subprocess.DEVNULL) for _ in range(5))
+    print(f"--help: {help_s:.3f} s")
+    lines += [f"- `disk-assembly --help`: {help_s:.3f} s (best of 5; target <= 0.5 s).", ""]
+    with tempfile.TemporaryDirectory() as d:
+        tmp = Path(d)
+        wall([*SWEEP_600, "--out", str(tmp / "warm")])  # numba cache warm, files cached
+        local = []
+        for k in range(3):
+            out = tmp / f"local{k}"
+            w = wall([*SWEEP_600, "--out", str(out)])
+            local.append((w, compute_sum(out)))
+        lw, lc = min(local)
+        eff = lc / (lw * cores)
+        print(f"600-run sweep, local pool: {lw:.2f} s wall, {lc:.2f} s compute, efficiency {eff:.2f}")
+        address, procs = start_cluster(tmp)
+        try:
+            wall([*SWEEP_600, "--out", str(tmp / "dwarm"), "--executor", "dask", "--scheduler", address])
+            dw = min(wall([*SWEEP_600, "--out", str(tmp / f"dask{k}"), "--executor", "dask", "--scheduler", address])
+                     for k in range(3))
+            print(f"600-run sweep, dask: {dw:.2f} s wall ({dw / lw:.2f} x local)")
+            lines += ["## The 600-run sweep (paper x k3 = 16, 24, 32, 48; states and recordings off)", "",
+                      "| executor | wall (best of 3) | sum of compute_s | efficiency | vs local |", "|---|---|---|---|---|",
+                      f"| local pool ({cores} processes) | {lw:.2f} s | {lc:.2f} s | {eff:.2f} | 1.00 |",
+                      f"| Dask, running cluster (2 workers x 1 thread) | {dw:.2f} s | | | {dw / lw:.2f} |", ""]
+            if not a.skip_big:
+                big = tmp / "big"
+                on_dask = ["--executor", "dask", "--scheduler", address]
+                args = [*SWEEP_BIG, "--out", str(big), *on_dask]
+                full_w, full_mb, rc = peak_rss_mb([*SWEEP_BIG, "--out", str(tmp / "big-full"), *on_dask])
+                assert rc == 0
+                import pandas as pd
+
+                n = len(pd.read_parquet(tmp / "big-full" / "runs.parquet"))
+                print(f"{n}-run sweep on dask: {full_w:.1f} s, {n / full_w:.1f} runs/s, client peak {full_mb:.0f} MB")
+                kw, _, krc = peak_rss_mb(args, kill_after=0.4 * full_w)
+                kept = len(list((big / ".checkpoints").glob("*.json")))
+                rw, rmb, rrc = peak_rss_mb(args)
+                assert rrc == 0 and krc != 0
+                runs = pd.read_parquet(big / "runs.parquet")
+                ok_resume = len(runs) == n and runs["run_id"].is_unique
+                lw_big, lmb, lrc = peak_rss_mb([*SWEEP_BIG, "--out", str(tmp / "big-local")])
+                same = all((big / f).read_bytes() == (tmp / "big-local" / f).read_bytes()
+                           for f in ("runs.parquet", "bodies.parquet", "events.parquet"))
+                print(f"killed after {kw:.1f} s with {kept} runs kept; resumed in {rw:.1f} s; "
+                      f"local pool {lw_big:.1f} s; tables equal: {same}")
+                lines += [f"## A {n}-run sweep (paper x k1 (5) x k3 (7) x policy (corrected, annealed), states off)", "",
+                          "| what | wall | runs/s | client peak RSS |", "|---|---|---|---|",
+                          f"| Dask, running cluster, uninterrupted | {full_w:.1f} s | {n / full_w:.1f} | {full_mb:.0f} MB |",
+                          f"| local pool | {lw_big:.1f} s | {n / lw_big:.1f} | {lmb:.0f} MB (client, workers apart) |",
+                          "",
+                          f"- Killed (SIGKILL) after {kw:.1f} s with {kept} finished runs checkpointed; the same command "
+                          f"then finished the other {n - kept} in {rw:.1f} s (peak {rmb:.0f} MB): all {n} runs once "
+                          f"each: {ok_resume}.",
+                          f"- runs, bodies and events tables of the resumed Dask sweep equal the local pool's bit for "
+                          f"bit: {same}.", ""]
+        finally:
+            for p in procs[::-1]:
+                p.kill()
+                p.wait()
+            shutil.rmtree(tmp, ignore_errors=True)
+    (HERE / "scale.md").write_text("\n".join(lines) + "\n")
+    print(f"written {HERE / 'scale.md'}")
+
+
+if __name__ == "__main__":
+    main()
