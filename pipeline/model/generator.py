@@ -33,7 +33,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.optimize import brentq
 
 from pipeline.errors import InputError
 from pipeline.model.paper import random_configuration
@@ -52,6 +51,8 @@ def packed_goals(rng: np.random.Generator, radii: np.ndarray, density: float, ce
     """Goal positions of exactly ``density``: random sequential packing in the disk of that
     density (largest part first), then scaled about the centroid to hit the target.
     """
+    from scipy.optimize import brentq  # here, not at import: scipy.optimize costs ~0.3 s to load
+
     if not 0 < density < 0.8:
         raise InputError(f"density {density}: must be in (0, 0.8)")
     Rc = math.sqrt((radii**2).sum() / density)

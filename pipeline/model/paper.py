@@ -12,7 +12,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.optimize import brentq
 
 from pipeline.errors import InputError
 from pipeline.model.problem import log10_beta
@@ -92,6 +91,8 @@ def scaled_goal(base: np.ndarray, radii: np.ndarray, target: float, centre: np.n
         hi *= 2
         if hi > 1e6:
             raise InputError(f"log10 beta {target} is out of reach of this packing")
+    from scipy.optimize import brentq  # here, not at import: scipy.optimize costs ~0.3 s to load
+
     s = brentq(f, lo, hi, xtol=1e-14, rtol=1e-14, maxiter=200)
     return centre + s * base
 
