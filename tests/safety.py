@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from pipeline.engine.kernels import MODE_MOVE
+from pipeline.trajectory import Trace
 
 
 def safety_margins(problem, trace: np.ndarray) -> dict[str, float]:
@@ -12,9 +13,9 @@ def safety_margins(problem, trace: np.ndarray) -> dict[str, float]:
     over every row of ``trace``; all must be positive."""
     n = problem.n_parts
     rho, rr, box = problem.radii, problem.robot_radius, problem.box
-    robot = trace[:, 4:6]
-    parts = trace[:, 6 : 6 + 2 * n].reshape(-1, n, 2)
-    mode, active = trace[:, 2].astype(int), trace[:, 3].astype(int)
+    tr = Trace(trace)
+    robot, parts = tr.robot, tr.parts
+    mode, active = tr.mode.astype(int), tr.active.astype(int)
     pp = np.inf
     for i in range(n):
         for j in range(i + 1, n):

@@ -9,7 +9,7 @@ from pipeline.engine.simulate import simulate
 from pipeline.model.params import Params
 from pipeline.model.problem import Problem
 from pipeline.model.study import load_study
-from pipeline.trajectory import MODES, REASONS
+from pipeline.trajectory import MODES, REASONS, event_columns
 
 from .safety import assert_safe
 
@@ -62,8 +62,8 @@ def test_transitions_follow_the_automaton(warm):
             if nxt is not None:
                 assert nxt[0] == b  # each event leaves from where the last one arrived
         # every event sits on a logged step, and the logged mode there is consistent
-        steps = set(res.trace[:, 0].astype(int))
-        assert set(res.events[:, 0].astype(int)) <= steps
+        steps = set(res.states.step.astype(int))
+        assert set(event_columns(res.events)["step"].astype(int)) <= steps
         assert res.switches == sum(e[3] == "selected" for e in ev)
 
 

@@ -14,7 +14,7 @@ from pipeline.model.params import Params
 from pipeline.model.problem import Problem
 from pipeline.model.study import RunSpec, load_study
 from pipeline.sinks import tables
-from pipeline.trajectory import RunResult, trace_columns
+from pipeline.trajectory import RunResult, event_columns, trace_columns
 
 from .conftest import random_problem
 from .safety import assert_safe, safety_margins
@@ -125,7 +125,7 @@ def test_a_swap_needs_a_buffer():
     res = plan(p)
     check_plan(p, res)
     assert res.success and res.switches == 3  # one part to a buffer, the other home, then the first
-    moved = res.events[1::3, 4].astype(int)
+    moved = event_columns(res.events)["part"][1::3].astype(int)
     assert moved[0] == moved[2] != moved[1]
 
 

@@ -7,6 +7,7 @@ import numpy as np
 from pipeline.engine import kernels as K
 from pipeline.engine.simulate import simulate
 from pipeline.model.study import load_study
+from pipeline.trajectory import event_columns
 
 
 def setup():
@@ -43,13 +44,15 @@ def test_bounded_form_changes_no_decision(warm):
         a = simulate(spec.problem, spec.params)
         b = simulate(spec.problem, spec.params.replace(variant="bounded"))
         assert a.switches == b.switches and a.termination == b.termination
-        np.testing.assert_array_equal(a.events[:, 2:6], b.events[:, 2:6])
+        ea, eb = event_columns(a.events), event_columns(b.events)
+        for c in ("from_mode", "to_mode", "part", "reason"):
+            np.testing.assert_array_equal(ea[c], eb[c])
         # rounding differs (the bounded gradient is the corrected one times a scalar), and it
         # grows along a run, but stays far below the goal tolerance
         np.testing.assert_allclose(a.final_parts, b.final_parts, atol=1e-3)
         assert abs(a.npl - b.npl) < 1e-3 * a.npl
         # the logged potential is the bounded one: below log(1) = 0 ... and finite
-        assert np.all(b.trace[1:-1, -2] <= 1e-12)
+        assert np.all(b.states.potential[1:-1] <= 1e-12)
 
 
 def test_bounded_scale_underflows_far_from_the_goal():

@@ -25,7 +25,7 @@ def test_no_step_violates_safety(warm, seed, n, variant, rule, k1, k3, k3_clear,
     assert res.trace.shape[0] == res.steps + 1  # log_all: one row per step (plus the start)
     assert_safe(p, res.trace)
     # the kernel's own clearance column agrees with the independent geometry
-    assert res.trace[:, -1].min() > 0
+    assert res.states.clearance.min() > 0
 
 
 def test_the_check_catches_an_overlap(warm):

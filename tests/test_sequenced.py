@@ -12,6 +12,7 @@ from pipeline.model.generator import generate_problem
 from pipeline.model.params import Params
 from pipeline.model.policies import POLICIES
 from pipeline.solve import solve as simulate
+from pipeline.trajectory import event_columns
 
 from .safety import assert_safe
 
@@ -27,11 +28,11 @@ def test_every_step_is_safe_on_hard_instances(warm, seed, n, fill, layout, polic
     res = simulate(p, params)
     assert res.trace.shape[0] >= 2
     assert_safe(p, res.trace)
-    assert res.trace[:, -1].min() > 0
+    assert res.states.clearance.min() > 0
     assert res.termination in ("assembled", "fixed_point", "switch_budget", "step_budget")
     # events sit on logged steps, in order
-    assert np.all(np.diff(res.events[:, 0]) >= 0)
-    assert set(res.events[:, 0].astype(int)) <= set(res.trace[:, 0].astype(int))
+    assert np.all(np.diff(event_columns(res.events)["step"]) >= 0)
+    assert set(event_columns(res.events)["step"].astype(int)) <= set(res.states.step.astype(int))
 
 
 def test_sequenced_assembles_a_sparse_instance(warm):
