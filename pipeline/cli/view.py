@@ -50,9 +50,11 @@ def view(
         return
     exe = viewers.viewer_executable()
     if web:
-        url = viewers.web_viewer_url(f"rerun+http://{viewers.connect_host(bind)}:{port}/proxy", web_port)
+        grpc = f"rerun+http://{viewers.connect_host(bind)}:{port}/proxy"
+        url = viewers.web_viewer_url(grpc, web_port)
+        inner, _ = viewers.serve_web_page(bind, web_port, grpc)  # the page stays on this machine
         err.print(f"web viewer: {url}  (press Ctrl-C to stop)", highlight=False, soft_wrap=True)
-        cmd = [exe, "--serve-web", "--bind", bind, "--port", str(port), "--web-viewer-port", str(web_port), str(path)]
+        cmd = [exe, "--serve-web", "--bind", bind, "--port", str(port), "--web-viewer-port", str(inner), str(path)]
     else:
         import os
 

@@ -36,9 +36,50 @@ def viewer_executable() -> str:
     return found
 
 
+_CONFIG_HOME: list[str] = []
+
+
+def _private_config_home() -> str:
+    """An XDG config home holding only ``rerun/analytics.json`` with analytics off, for the
+    viewers and servers this project starts (the user's own Rerun configuration is untouched)."""
+    if not _CONFIG_HOME:
+        import json
+
+        home = tempfile.mkdtemp(prefix="disk-assembly-rerun-config-")
+        atexit.register(shutil.rmtree, home, True)
+        cfg = Path(home) / "rerun" / "analytics.json"
+        cfg.parent.mkdir()
+        cfg.write_text(json.dumps({"analytics_enabled": False, "analytics_id": "0" * 32, "metadata": {},
+                                   "config_file_path": str(cfg), "data_dir_path": str(Path(home) / "data")}))
+        _CONFIG_HOME.append(home)
+    return _CONFIG_HOME[0]
+
+
 def viewer_env() -> dict[str, str]:
-    # RERUN_APP_ONLY: the viewer is a tool here, skip its first-run analytics banner
-    return {**os.environ, "RERUN_APP_ONLY": "true"}
+    """The environment of every viewer and server process: Rerun's analytics off (its config
+    read from a private XDG_CONFIG_HOME), no first-run banner (RERUN_APP_ONLY)."""
+    return {**os.environ, "RERUN_APP_ONLY": "true", "XDG_CONFIG_HOME": _private_config_home()}
+
+
+def free_port(host: str = "127.0.0.1") -> int:
+    with socket.socket() as s:
+        s.bind((host, 0))
+        return int(s.getsockname()[1])
+
+
+def serve_web_page(bind: str, web_port: int, grpc: str) -> tuple[int, Any]:
+    """The page goes through the offline proxy (:mod:`pipeline.sinks.offline`): the viewer binary
+    serves it on a private port; the proxy listens on ``bind:web_port``. Returns (the private
+    port, the proxy server)."""
+    from pipeline.sinks.offline import start_offline_proxy
+
+    inner = free_port()
+    try:
+        proxy = start_offline_proxy(inner, bind, web_port, grpc)
+    except OSError as exc:
+        raise InputError(f"--web-port {web_port}: cannot listen on {bind} ({exc.strerror})") from None
+    atexit.register(proxy.shutdown)
+    return inner, proxy
 
 
 def grpc_url(addr: str) -> str:
@@ -100,7 +141,11 @@ def start_viewer(*, web: bool, bind: str = "127.0.0.1", port: int = 9876, web_po
         raise InputError("--spawn: no display (DISPLAY is not set); use --serve-web and open the printed URL, "
                          "or record and use `disk-assembly view RUN --screenshot FILE.png`")
     cmd = [viewer_executable(), "--bind", bind, "--port", str(port)]
-    cmd += ["--serve-web", "--web-viewer-port", str(web_port)] if web else ["--expect-data-soon"]
+    if web:
+        inner, _ = serve_web_page(bind, web_port, url)
+        cmd += ["--serve-web", "--web-viewer-port", str(inner)]
+    else:
+        cmd += ["--expect-data-soon"]
     log = tempfile.TemporaryFile()
     proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT,
                             env=viewer_env(), start_new_session=not web)
