@@ -11,8 +11,13 @@
 #   hashes in dvc.lock come out the same and git stays clean).
 # - recordings (runs/<study>/recordings/*.rrd): not byte-reproducible, so NOT declared: no stage
 #   depends on them and DVC neither caches nor hashes them. The log stage's declared output is the
-#   list of their names (recordings.txt), which is reproducible; a fresh clone lacks it, so the
-#   recordings are rebuilt, and dvc.lock does not change.
+#   manifest recordings.txt: each recording's name and the digests of the tables it was built from
+#   (its `source` property), written by `log --manifest` from the recordings themselves. It is
+#   reproducible (a fresh clone rebuilds the recordings, and dvc.lock does not change), and it
+#   differs between experiments, so after an experiment the stage is out of date until its
+#   recordings are rebuilt. `persist: true` keeps DVC from restoring the stage from its run cache
+#   (DVC never uses the run cache for a stage with a persistent output): a restore would bring back
+#   the manifest of the committed parameters but not the recordings it describes.
 # - the notebooks' figures and the comparison (analysis/figures, analysis/results): cache: false,
 #   committed to git, so the README shows them without running anything.
 stages:
@@ -36,8 +41,8 @@ stages:
 
   log:
     cmd: >-
-      rm -rf runs/${study}/recordings && python -m pipeline log runs/${study} -q &&
-      (cd runs/${study}/recordings && LC_ALL=C ls -1 -- *.rrd) > runs/${study}/recordings.txt
+      rm -rf runs/${study}/recordings && python -m pipeline log runs/${study} -q
+      --manifest runs/${study}/recordings.txt
     deps:
       - pipeline
       - runs/${study}/runs.parquet
@@ -47,6 +52,7 @@ stages:
     outs:
       - runs/${study}/recordings.txt:
           cache: false
+          persist: true  # not restorable from the run cache (see the top of this file)
 
   analyse:
     cmd: python -m pipeline analyse runs/${study} --out runs/${study}/analysis

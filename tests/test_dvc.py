@@ -112,7 +112,7 @@ def test_repro_builds_every_output(built):
         "frames_easiest.png", "frames_hardest.png", "frames_worst.png"}
     assert "smoke study" in (built / "analysis" / "results" / "paper_comparison.md").read_text()
     if log_stage_works(built):
-        names = (d / "recordings.txt").read_text().split()
+        names = [line.split()[0] for line in (d / "recordings.txt").read_text().splitlines()]
         assert len(names) == 6 and all((d / "recordings" / n).stat().st_size > 0 for n in names)
 
 

@@ -485,3 +485,58 @@ def test_grpc_url(addr, url):
 def test_modes_constant_matches_engine():
     assert set(recording.MODE_COLORS) == set(MODES)
     assert os.path.basename(viewers.viewer_executable()) == "rerun"
+
+
+# ---------------------------------------------------------------------------- recordings match their tables
+
+
+def test_source_digests_streamed_equal_rebuilt_and_tables(study, logged):
+    from pipeline.sinks import logstage
+
+    for task in logstage.plan_log(study):
+        src = recording.read_source(task.path)
+        assert src == logstage.expected_source(task) and src["states"] and src["layout"] == recording.LAYOUT
+        assert recording.read_source(logged / "recordings" / task.path.name) == src
+        assert logstage.staleness(task.path, task) is None
+
+
+def test_log_manifest_lists_digests(logged, tmp_path):
+    r = cli("log", logged, "--run", "a-00", "-q", "--manifest", tmp_path / "m.txt")
+    assert r.exit_code == 0, r.output
+    lines = (tmp_path / "m.txt").read_text().splitlines()
+    assert [ln.split()[0] for ln in lines] == sorted(p.name for p in (logged / "recordings").glob("*.rrd"))
+    src = recording.read_source(logged / "recordings" / "a-00.rrd")
+    assert lines[0] == f"a-00.rrd layout={recording.LAYOUT} runs={src['runs']} states={src['states']}"
+
+
+def test_view_refuses_stale_recordings(study, tmp_path):
+    d = tmp_path / "s"
+    shutil.copytree(study, d)
+    shot = tmp_path / "x.png"
+    # another run's recording under this run's name
+    shutil.copy(d / "recordings" / "f-00.rrd", d / "recordings" / "a-00.rrd")
+    msg = one_line_error(cli("view", d / "a-00", "--screenshot", shot))
+    assert "stale" in msg and f"`disk-assembly log {d} --run a-00`" in msg
+    assert cli("log", d, "--run", "a-00", "-q").exit_code == 0
+    viewers.resolve_recording(d / "a-00")
+    # the states table changed after the recording was built (e.g. DVC restored other tables)
+    states = pd.read_parquet(d / "states" / "f-00.parquet")
+    states.loc[3, "robot_x"] += 1e-9
+    states.to_parquet(d / "states" / "f-00.parquet", index=False)
+    msg = one_line_error(cli("view", d / "recordings" / "f-00.rrd", "--screenshot", shot))
+    assert "stale" in msg and "f-00.parquet" in msg and "--run f-00" in msg
+    # a runs row changed (another parameter) -> stale too
+    runs = pd.read_parquet(d / "runs.parquet")
+    runs.loc[runs["run_id"] == "a-00", "k3"] = 48
+    runs.to_parquet(d / "runs.parquet", index=False)
+    assert "--run a-00" in one_line_error(cli("view", d, "--run", "a-00", "--screenshot", shot))
+    # rebuilt: fresh again; a recording outside any study directory is not checked
+    assert cli("log", d, "-q").exit_code == 0
+    from pipeline.sinks import logstage
+
+    for rid in RUNS:
+        viewers.resolve_recording(d / rid)
+    loose = tmp_path / "loose.rrd"
+    shutil.copy(study / "recordings" / "f-00.rrd", loose)
+    logstage.check_fresh(loose)
+    assert not shot.exists()

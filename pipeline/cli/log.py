@@ -21,13 +21,18 @@ def log(
     run_ids: Annotated[list[str] | None, typer.Option("--run", help="Only these runs (repeatable).")] = None,
     jobs: JobsOpt = None,
     quiet: QuietOpt = False,
+    manifest: Annotated[Path | None, typer.Option(
+        "--manifest", metavar="FILE", help="Afterwards, list every recording of the study with the digests of the "
+        "tables it was built from in FILE (the DVC log stage's output).")] = None,
 ) -> None:
     """(Re)build the Rerun recordings of a study from its Parquet tables, without simulating again.
 
     Writes [bold]STUDY_DIR/recordings/<run_id>.rrd[/bold] from runs.parquet, bodies.parquet,
     events.parquet and states/<run_id>.parquet: for studies simulated with --no-record, or to
     apply a changed layout. The content is the same as that of the recordings `simulate`
-    streams (both go through one builder). Needs the states tables (not --no-states).
+    streams (both go through one builder). Needs the states tables (not --no-states). Each
+    recording carries digests of the tables it was built from; `view` refuses one that no longer
+    matches them.
     """
     from pipeline.run.lock import writer_lock
     from pipeline.sinks import logstage
@@ -44,6 +49,8 @@ def log(
         raise InputError(bad_input[0] + more)
     if failed:
         raise typer.Exit(1)
+    if manifest is not None:
+        logstage.write_manifest(study_dir / "recordings", manifest)
     if not quiet:
         err.print(f"wrote {len(tasks)} recordings -> {study_dir / 'recordings'}", highlight=False)
 

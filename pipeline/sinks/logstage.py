@@ -3,6 +3,12 @@
 ``plan_log`` reads and checks everything up front (so bad input fails before any work);
 ``log_run`` builds one recording in a worker through the same builder ``simulate`` streams
 with (:func:`pipeline.sinks.recording.build_recording`).
+
+Freshness: every recording carries digests of the tables it was built from (its ``source``
+property). ``check_fresh`` compares them with the study's tables as they are now, so ``view``
+and the other readers refuse a recording left over from other tables (another experiment, an
+older layout) with the command that rebuilds it; ``write_manifest`` lists every recording with
+its digests (the DVC log stage's declared output, so its hash changes with the tables).
 """
 
 from __future__ import annotations
@@ -15,7 +21,7 @@ import pandas as pd
 
 from pipeline import io
 from pipeline.errors import InputError
-from pipeline.sinks.recording import EVENT_FIELDS, build_recording, python_value
+from pipeline.sinks.recording import EVENT_FIELDS, LAYOUT, build_recording, python_value, read_source, source_digests
 from pipeline.trajectory import state_columns
 
 _COLUMNS = {
@@ -45,11 +51,12 @@ def _read(path: Path, what: str) -> pd.DataFrame:
     return df
 
 
-def plan_log(study_dir: Path, run_ids: list[str] | None = None, out_dir: Path | None = None) -> list[LogTask]:
+def plan_log(study_dir: Path, run_ids: list[str] | None = None, out_dir: Path | None = None, *,
+             require_states: bool = True) -> list[LogTask]:
     """The recordings ``disk-assembly log`` (re)builds, checked before any work starts.
 
     Everything a run's recording needs is read here except its states table, which is read
-    by the worker that builds the recording.
+    by the worker that builds the recording (``require_states=False``: a missing one is no error).
     """
     if not study_dir.is_dir():
         raise InputError(f"{study_dir}: no such study directory (run `disk-assembly simulate` first)")
@@ -71,7 +78,7 @@ def plan_log(study_dir: Path, run_ids: list[str] | None = None, out_dir: Path | 
     tasks = []
     for rid in chosen:
         states_path = study_dir / "states" / f"{rid}.parquet"
-        if not states_path.exists():
+        if require_states and not states_path.exists():
             raise InputError(f"{states_path}: missing; the study was simulated with --no-states, so there is "
                              "nothing to record (simulate it again with --states)")
         if rid not in by_body:
@@ -92,3 +99,68 @@ def log_run(task: LogTask) -> str:
                          f"(no column {', '.join(missing[:3])})")
     build_recording(task.run, task.bodies, states, task.events, task.path)
     return task.run_id
+
+
+def rebuild_hint(study_dir: Path, run_id: str) -> str:
+    return f"disk-assembly log {study_dir} --run {run_id}"
+
+
+def expected_source(task: LogTask) -> dict[str, Any]:
+    """The ``source`` property a recording of ``task`` built from today's tables would carry."""
+    states = io.read_table(task.states_path) if task.states_path.exists() else None
+    return source_digests(task.run, task.bodies, states, task.events)
+
+
+def staleness(path: Path, task: LogTask) -> str | None:
+    """Why the recording at ``path`` does not match ``task``'s tables, or None if it does."""
+    have = read_source(path)
+    if have is None:
+        return "it carries no digest of its tables (built by an older version)"
+    want = expected_source(task)
+    if have.get("layout") != LAYOUT:
+        return f"its content layout is {have.get('layout')}, this version writes {LAYOUT}"
+    if have.get("runs") != want["runs"]:
+        return "its run's row in runs.parquet, bodies or events differ from the tables it was built from"
+    if want["states"] is not None and have.get("states") != want["states"]:
+        return f"{task.states_path} differs from the states table it was built from"
+    return None
+
+
+def study_of(path: Path) -> Path | None:
+    """The study directory a recording file belongs to (``STUDY/recordings/RUN.rrd``), if any."""
+    d = path.resolve().parent
+    return d.parent if d.name == "recordings" and (d.parent / "runs.parquet").exists() else None
+
+
+def check_fresh(path: Path) -> None:
+    """Refuse (one line) a recording of a study directory that no longer matches its tables.
+
+    A recording outside any study directory (a copied file, a ``compare`` output) has no tables
+    to be checked against and passes.
+    """
+    study_dir = study_of(path)
+    if study_dir is None:
+        return
+    rid = path.stem
+    runs = io.read_table(study_dir / "runs.parquet")
+    if rid not in set(runs["run_id"].astype(str)):
+        raise InputError(f"{path}: stale: run {rid} is not in {study_dir / 'runs.parquet'} (a leftover of other "
+                         f"tables; rebuild the study's recordings with `disk-assembly log {study_dir}`)")
+    (task,) = plan_log(study_dir, [rid], require_states=False)
+    why = staleness(path, task)
+    if why is not None:
+        raise InputError(f"{path}: stale: {why}; rebuild it with `{rebuild_hint(study_dir, rid)}`")
+
+
+def manifest_lines(recordings_dir: Path) -> list[str]:
+    """One line per recording (sorted by name): its file name and the digests it carries."""
+    lines = []
+    for p in sorted(recordings_dir.glob("*.rrd"), key=lambda q: q.name.encode()):
+        src = read_source(p) or {}
+        lines.append(f"{p.name} layout={src.get('layout')} runs={src.get('runs')} states={src.get('states')}")
+    return lines
+
+
+def write_manifest(recordings_dir: Path, path: Path) -> None:
+    """The log stage's declared output: every recording with its digests (changes with the tables)."""
+    io.write_text("".join(line + "\n" for line in manifest_lines(recordings_dir)), path)

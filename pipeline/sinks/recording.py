@@ -17,7 +17,10 @@ timelines ``step`` (integration step) and ``sim_time`` (simulated time), no wall
 - ``/status/mode``, ``/status/active_part``: state lanes, as logged in the states table (a
   switch shows at the first logged state after it; the event log has the exact step).
 - ``/events``: the switch-event log (TextLog) plus its fields as columns.
-- recording properties ``run``, ``params``, ``problem``: the run's row of runs.parquet.
+- recording properties ``run``, ``params``, ``problem``: the run's row of runs.parquet;
+  ``source``: what the recording was built from (``layout``, the content layout's version, and
+  digests of the run's tables, :func:`source_digests`), so a recording that no longer matches
+  its study's tables is found (``pipeline.sinks.logstage.check_fresh``).
 
 Per-step data goes through ``send_columns``: one call per entity and component, no per-row
 Python. Each part is its own entity, sent only at the rows where it moves or changes colour
@@ -30,6 +33,10 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import hashlib
+import json
+import math
+import warnings
 from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import Any
@@ -66,6 +73,8 @@ WARN_REASONS = {"mate_blocked", "move_blocked", "move_no_progress"}
 END_REASONS = {"fixed_point", "switch_budget", "step_budget"}
 EVENT_FIELDS = ("from_mode", "to_mode", "part", "reason", "cause")
 NO_PART = "none"
+LAYOUT = 1  # the content layout's version: bump it when what a recording holds changes
+SOURCE = "source"  # the recording property group naming what a recording was built from
 
 _PARAM_KEYS = tuple(f.name for f in dataclasses.fields(Params))
 _PROBLEM_KEYS = ("ws_xmin", "ws_xmax", "ws_ymin", "ws_ymax", "robot_radius", "robot_start_x", "robot_start_y")
@@ -116,6 +125,61 @@ def blueprint(box: tuple[float, float, float, float] | None = None) -> rrb.Bluep
 def python_value(v: Any) -> Any:
     """A plain Python scalar: runs.parquet read back gives numpy scalars, a fresh row Python ones."""
     return v.item() if isinstance(v, np.generic) else v
+
+
+def _canonical_value(v: Any) -> Any:
+    v = python_value(v)
+    if v is None or (isinstance(v, float) and math.isnan(v)):
+        return None
+    if isinstance(v, bool):
+        return v
+    if isinstance(v, (int, float)):
+        return float(v).hex()  # an int read back as float (a column with gaps) hashes the same
+    return str(v)
+
+
+def _hash_frame(h: Any, df: pd.DataFrame) -> None:
+    """Feed a frame's values into ``h``, independent of column order and of categorical vs string."""
+    h.update(f"rows={len(df)}".encode())
+    for c in sorted(c for c in df.columns if c != "run_id"):
+        col = df[c]
+        h.update(f"|{c}:".encode())
+        if isinstance(col.dtype, pd.CategoricalDtype) or col.dtype == object or pd.api.types.is_string_dtype(col):
+            h.update("\x1f".join(map(str, _strings(col))).encode())
+        else:
+            a = col.to_numpy(np.float64)
+            h.update(np.where(np.isnan(a), np.nan, a).tobytes())  # one NaN bit pattern
+
+
+def source_digests(run: Mapping[str, Any], bodies: pd.DataFrame, states: pd.DataFrame | None,
+                   events: pd.DataFrame) -> dict[str, Any]:
+    """What a recording is built from, as digests: ``runs`` (the run's row of runs.parquet, its
+    bodies and events rows) and ``states`` (its states table; None if ``states`` is None),
+    plus the content ``layout``. The same whether the frames are fresh or read back from Parquet.
+    """
+    h = hashlib.sha256(json.dumps({k: _canonical_value(v) for k, v in sorted(run.items())
+                                   if _canonical_value(v) is not None}, sort_keys=True).encode())
+    _hash_frame(h, bodies)
+    _hash_frame(h, events)
+    out: dict[str, Any] = {"layout": LAYOUT, "runs": h.hexdigest()[:20], "states": None}
+    if states is not None:
+        hs = hashlib.sha256()
+        _hash_frame(hs, states)
+        out["states"] = hs.hexdigest()[:20]
+    return out
+
+
+def read_source(path: Path) -> dict[str, Any] | None:
+    """The ``source`` property of a recording file (None if it has none: built by an older version)."""
+    from rerun.chunk import RrdReader
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        for ch in RrdReader(path).stream().filter(content=f"/__properties/{SOURCE}"):
+            rb = ch.to_record_batch()
+            got = {k: rb.column(k)[0].as_py() for k in ("layout", "runs", "states") if k in rb.schema.names}
+            return {k: v[0] if isinstance(v, list) else v for k, v in got.items()}
+    return None
 
 
 def _box(run: Mapping[str, Any]) -> tuple[float, float, float, float]:
@@ -170,6 +234,9 @@ def _log_content(rec: rr.RecordingStream, run: Mapping[str, Any], bodies: pd.Dat
     rest = {k: v for k, v in run.items() if k not in params and k not in problem and v is not None}
     for name, group in (("run", rest), ("params", params), ("problem", problem)):
         rec.send_property(name, rr.AnyValues(**{k: pa.array([v]) for k, v in group.items()}))
+    src = source_digests(run, bodies, states, events)
+    rec.send_property(SOURCE, rr.AnyValues(layout=pa.array([src["layout"]], pa.int64()),
+                                           runs=pa.array([src["runs"]]), states=pa.array([src["states"]])))
 
     # --- static: what does not change over a run (draw order: workspace, goals, trails, parts, robot)
     xmin, xmax, ymin, ymax = _box(run)

@@ -21,6 +21,7 @@ from urllib.parse import quote
 
 from pipeline import io
 from pipeline.errors import InputError
+from pipeline.sinks.logstage import check_fresh
 
 
 def viewer_executable() -> str:
@@ -145,8 +146,9 @@ def serve_until_interrupted(proc: subprocess.Popen[bytes], grpc: str, say: Calla
         _stop(proc)
 
 
-def resolve_recording(target: Path, run_id: str | None = None) -> Path:
-    """A recording from ``RUN.rrd``, ``STUDY_DIR --run RUN_ID`` or ``STUDY_DIR/RUN_ID``; checked readable."""
+def resolve_recording(target: Path, run_id: str | None = None, *, fresh: bool = True) -> Path:
+    """A recording from ``RUN.rrd``, ``STUDY_DIR --run RUN_ID`` or ``STUDY_DIR/RUN_ID``; checked readable
+    and (``fresh``) matching its study's tables, if it is in a study directory."""
     if target.is_file():
         if run_id is not None:
             raise InputError(f"--run {run_id}: not needed with a recording file ({target})")
@@ -175,6 +177,8 @@ def resolve_recording(target: Path, run_id: str | None = None) -> Path:
                 raise InputError(f"{rid}: no such run in {study_dir}")
             raise InputError(f"{path}: missing; make it with `disk-assembly log {study_dir} --run {rid}`")
     check_recording(path)
+    if fresh:
+        check_fresh(path)
     return path
 
 
