@@ -23,6 +23,7 @@ from pipeline.sinks import recording, viewers
 from pipeline.trajectory import MODES
 
 runner = CliRunner()
+HALF_QUANTUM_S = recording.SIM_TIME_QUANTUM / 2 * 1e-9 + 1e-12
 RUNS = ("a-00", "f-00")  # smoke --starts 1: the easiest and the hardest goal
 VIEWS = {"Workspace", "Active potential", "Smallest clearance", "Mode / active part", "Switch events"}
 
@@ -156,7 +157,9 @@ def test_robot_and_parts_positions_equal_states(stores, tables, rid):
 def test_sim_time_timeline_equals_t(stores, tables, rid):
     robot = stores[rid].reader(index="step", contents="/world/robot").to_arrow_table().sort_by("step")
     ns = robot.column("sim_time").cast(pa.int64()).to_numpy()
-    np.testing.assert_allclose(ns * 1e-9, tables["states"][rid]["t"].to_numpy(), atol=1e-9)
+    assert (ns % recording.SIM_TIME_QUANTUM == 0).all()  # rounded, so that the column compresses
+    np.testing.assert_allclose(ns * 1e-9, tables["states"][rid]["t"].to_numpy(), atol=HALF_QUANTUM_S)
+    assert (np.diff(ns) > 0).all()  # still one distinct time per logged state
 
 
 @pytest.mark.parametrize("rid", RUNS)
@@ -193,10 +196,14 @@ def test_active_part_highlighted_in_its_mode_colour(stores, tables, rid):
 
 @pytest.mark.parametrize("rid", RUNS)
 def test_potential_and_clearance_series_exact(stores, tables, rid):
+    """Both series ride on the robot's rows (one row per state): [potential, clearance]."""
     st, states = stores[rid], tables["states"][rid]
-    for entity, col in (("/plots/potential", "potential"), ("/plots/clearance", "clearance")):
-        t = st.reader(index="step", contents=entity).to_arrow_table().sort_by("step")
-        np.testing.assert_array_equal(first(t, f"{entity}:Scalars:scalars"), states[col].to_numpy())  # float64
+    t = st.reader(index="step", contents="/world/robot").to_arrow_table().sort_by("step")
+    assert t.column("step").to_pylist() == states["step"].tolist()
+    series = np.array(t.column("/world/robot:Scalars:scalars").to_pylist())
+    np.testing.assert_array_equal(series, states[["potential", "clearance"]].to_numpy())  # float64
+    names = st.reader(index=None, contents="/world/robot").to_arrow_table().column("/world/robot:SeriesLines:names")
+    assert names[0].as_py() == ["active potential", "smallest clearance"]
 
 
 @pytest.mark.parametrize("rid", RUNS)
@@ -207,7 +214,7 @@ def test_switch_events_equal_events_table(stores, tables, rid):
     order = np.lexsort((t.column("rerun.controls.RowId").to_numpy(), t.column("step").to_numpy()))
     t = t.take(order)
     assert t.column("step").to_pylist() == ev["step"].tolist()
-    np.testing.assert_allclose(t.column("sim_time").cast(pa.int64()).to_numpy() * 1e-9, ev["t"], atol=1e-9)
+    np.testing.assert_allclose(t.column("sim_time").cast(pa.int64()).to_numpy() * 1e-9, ev["t"], atol=HALF_QUANTUM_S)
     for c in ("from_mode", "to_mode", "reason", "cause"):
         assert first(t, c) == ev[c].astype(str).tolist(), c
     assert first(t, "part") == ev["part"].tolist()
@@ -236,7 +243,14 @@ def test_blueprint_holds_the_views(study):
             elif name.endswith("class_identifier"):
                 classes.update(vals)
     assert VIEWS <= names
-    assert {"/world", "/plots/potential", "/plots/clearance", "/status", "/events"} <= origins
+    assert {"/world", "/", "/status", "/events"} <= origins
+    # each series view shows one of the robot's two series
+    shown = []
+    for ch in bp.stream():
+        rb = ch.to_record_batch()
+        shown += [v for name in rb.schema.names if name.endswith("visible_series")
+                  for v in rb.column(name).to_pylist() if v]
+    assert sorted(shown) == [[False, True], [True, False]]
     assert {"2D", "TimeSeries", "StateTimeline", "TextLog"} <= classes
 
 
@@ -540,3 +554,51 @@ def test_view_refuses_stale_recordings(study, tmp_path):
     shutil.copy(study / "recordings" / "f-00.rrd", loose)
     logstage.check_fresh(loose)
     assert not shot.exists()
+
+
+def seg_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Distance of points p (k, 2) to the segment a-b."""
+    d = b - a
+    u = np.clip(((p - a) @ d) / max(float(d @ d), 1e-30), 0, 1)
+    return np.linalg.norm(p - (a + u[:, None] * d), axis=1)
+
+
+@pytest.mark.parametrize("rid", RUNS)
+def test_robot_trail_is_its_path_and_hides_under_the_robot(stores, tables, rid):
+    """The trail is logged as polylines (one per ~robot radius of path, each at its last state),
+    simplified far below the line width: at every state the drawn trail ends under the robot's
+    disk, and every state's position lies on the trail drawn by the end."""
+    st, states = stores[rid], tables["states"][rid]
+    bodies = tables["bodies"][tables["bodies"]["run_id"] == rid]
+    radius = float(bodies.loc[bodies["body"] == "robot", "radius"].iloc[0])
+    t = temporal_chunks(st, "/world/trails/robot").sort_by("step")
+    strips = [np.array(s[0], dtype=np.float64) for s in t.column("LineStrips2D:strips").to_pylist()]
+    ends = np.array([s[-1] for s in strips])
+    at = np.searchsorted(t.column("step").to_numpy(), states["step"].to_numpy(), side="right") - 1
+    xy = states[["robot_x", "robot_y"]].to_numpy()
+    assert (at >= 0).all()
+    hidden = np.linalg.norm(ends[at] - xy, axis=1)
+    assert hidden.max() < radius - recording.ROBOT_TRAIL_RADIUS, hidden.max()
+    assert len(t) < len(states) / 4  # far fewer rows than states
+    steps = states["step"].to_numpy()
+    tsteps = t.column("step").to_numpy()
+    for k in range(1, len(strips)):  # the states each strip covers lie on it (within the tolerance)
+        rows = np.flatnonzero((steps >= tsteps[k - 1]) & (steps <= tsteps[k]))
+        s = strips[k]
+        d = np.min([seg_distance(xy[rows], s[j], s[j + 1]) for j in range(len(s) - 1)], axis=0)
+        assert d.max() <= recording.TRAIL_TOLERANCE + 1e-4, (k, d.max())
+
+
+def test_trail_breaks_and_simplify():
+    rng = np.random.default_rng(0)
+    xy = np.cumsum(rng.normal(size=(500, 2)) * 0.1, axis=0)
+    br = recording.trail_breaks(xy, 1.0)
+    assert br[0] == 0 and br[-1] == len(xy) - 1 and (np.diff(br) > 0).all()
+    length = np.r_[0, np.cumsum(np.linalg.norm(np.diff(xy, axis=0), axis=1))]
+    for a, b in zip(br[:-1], br[1:], strict=True):  # within a strip, every point is < 1.0 of path from its start
+        assert length[b - 1] - length[a] < 1.0
+    keep = recording.simplify(xy, br, 0.05)
+    assert keep[br].all() and keep.sum() < len(xy)
+    line = np.array([[0.0, 0], [1, 0], [2, 0], [3, 0]])
+    assert recording.simplify(line, np.array([0, 3]), 1e-6).tolist() == [True, False, False, True]
+    assert recording.trail_breaks(xy[:1], 1.0).tolist() == [0]

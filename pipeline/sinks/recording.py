@@ -7,13 +7,14 @@ recording streamed right after a run is simulated (``write_run_recording``) and 
 later from the tables (``disk-assembly log``) hold the same content by construction.
 
 Content of a recording (application id ``disk_assembly``, recording id ``<study>/<run_id>``;
-timelines ``step`` (integration step) and ``sim_time`` (simulated time), no wall clock):
+timelines ``step`` (integration step) and ``sim_time`` (simulated time, rounded to 2^16 ns), no
+wall clock):
 
 - ``/world``: the workspace outline, goal ghosts, parts (the active part in its mode's
-  colour, assembled parts green), the robot, and the trails of robot and parts (one segment
-  per logged state; the blueprint shows them from the start up to the time cursor).
-- ``/plots/potential``, ``/plots/clearance``: the active mode's potential and the smallest
-  clearance between bodies, at every logged state.
+  colour, assembled parts green), the robot, and the trails of robot and parts (the blueprint
+  shows them from the start up to the time cursor).
+- ``/world/robot`` also carries the two series, ``Scalars`` [active potential, smallest
+  clearance] at every logged state; the two plot views show one each (``visible_series``).
 - ``/status/mode``, ``/status/active_part``: state lanes, as logged in the states table (a
   switch shows at the first logged state after it; the event log has the exact step).
 - ``/events``: the switch-event log (TextLog) plus its fields as columns.
@@ -22,11 +23,19 @@ timelines ``step`` (integration step) and ``sim_time`` (simulated time), no wall
   digests of the run's tables, :func:`source_digests`), so a recording that no longer matches
   its study's tables is found (``pipeline.sinks.logstage.check_fresh``).
 
-Per-step data goes through ``send_columns``: one call per entity and component, no per-row
-Python. Each part is its own entity, sent only at the rows where it moves or changes colour
-(one part moves at a time), and a latest-at query gives every row back. Per-body constants
-are static and never share a component with temporal data (static would shadow it).
-Positions are float32 in Rerun; the float64 ground truth stays in Parquet.
+Size (layout 2, ~300 KB a run on the paper study, from ~700 KB): a row costs 32 bytes of row id
+and timelines per entity, more than its data, so the robot's position and both series share one
+row per state; a trail is a polyline per stretch of about its body's radius, logged at its
+last point (what is not drawn yet lies under the body's disk, drawn over it) and simplified
+within 0.01 (Douglas-Peucker), instead of one segment per state (which stored every position
+twice); ``sim_time`` is rounded so that LZ4 compresses it; the file has no footer (a chunk
+manifest of ~110 KB, for random access, which the viewer does not need).
+
+Per-step data goes through ``send_columns``: one call per entity, no per-row Python. Each
+part is its own entity, sent only at the rows where it moves or changes colour (one part
+moves at a time), and a latest-at query gives every row back. Per-body constants are static
+and never share a component with temporal data (static would shadow it). Positions are float32
+in Rerun; the float64 ground truth stays in Parquet.
 """
 
 from __future__ import annotations
@@ -36,6 +45,8 @@ import dataclasses
 import hashlib
 import json
 import math
+import os
+import sys
 import warnings
 from collections.abc import Iterator, Mapping
 from pathlib import Path
@@ -46,6 +57,7 @@ import pandas as pd
 import pyarrow as pa
 import rerun as rr
 import rerun.blueprint as rrb
+from numba import njit
 
 from pipeline import io
 from pipeline.model.params import Params
@@ -56,6 +68,7 @@ from pipeline.trajectory import MODES, RunResult
 APPLICATION_ID = "disk_assembly"
 STEP = "step"
 SIM_TIME = "sim_time"
+SIM_TIME_QUANTUM = 2**16  # ns
 
 MODE_COLORS = {  # RGBA; the active part takes its mode's colour
     "next-part": (80, 140, 255, 255),
@@ -63,17 +76,23 @@ MODE_COLORS = {  # RGBA; the active part takes its mode's colour
     "move-part": (235, 60, 60, 255),
     "done": (70, 190, 90, 255),
 }
+SERIES = {"active potential": (255, 140, 0), "smallest clearance": (80, 200, 255)}  # on the robot entity
+ROBOT = "/world/robot"
 PART_COLOR = (150, 150, 150, 255)
 ASSEMBLED_COLOR = (70, 190, 90, 255)
 GOAL_COLOR = (70, 190, 90, 70)
 ROBOT_COLOR = (235, 235, 235, 255)
 ROBOT_TRAIL_COLOR = (120, 170, 255, 110)
 PART_TRAIL_COLOR = (255, 150, 60, 255)
+ROBOT_TRAIL_RADIUS = 0.12
+PART_TRAIL_RADIUS = 0.3
+TRAIL_MARGIN = 0.05  # of a trail hidden under its body, besides the trail's half width
+TRAIL_TOLERANCE = 0.01  # a trail point is dropped if the drawn line passes within this of it
 WARN_REASONS = {"mate_blocked", "move_blocked", "move_no_progress"}
 END_REASONS = {"fixed_point", "switch_budget", "step_budget"}
 EVENT_FIELDS = ("from_mode", "to_mode", "part", "reason", "cause")
 NO_PART = "none"
-LAYOUT = 1  # the content layout's version: bump it when what a recording holds changes
+LAYOUT = 2  # the content layout's version: bump it when what a recording holds changes
 SOURCE = "source"  # the recording property group naming what a recording was built from
 
 _PARAM_KEYS = tuple(f.name for f in dataclasses.fields(Params))
@@ -108,8 +127,11 @@ def blueprint(box: tuple[float, float, float, float] | None = None) -> rrb.Bluep
             rrb.Spatial2DView(name="Workspace", origin="/world", visual_bounds=bounds,
                               overrides={"/world/trails/robot": trail_range, "/world/trails/parts": trail_range}),
             rrb.Vertical(
-                rrb.TimeSeriesView(name="Active potential", origin="/plots/potential", axis_x=whole_run),
-                rrb.TimeSeriesView(name="Smallest clearance", origin="/plots/clearance", axis_x=whole_run),
+                # one series each: both are logged on the robot entity (one row per state, not three)
+                *[rrb.TimeSeriesView(name=name, origin="/", contents=ROBOT, axis_x=whole_run,
+                                     defaults=[rr.SeriesLines.from_fields(
+                                         visible_series=[k == i for k in range(len(SERIES))])])
+                  for i, name in enumerate(("Active potential", "Smallest clearance"))],
                 rrb.StateTimelineView(name="Mode / active part", origin="/status"),
                 rrb.TextLogView(name="Switch events", origin="/events"),
                 row_shares=[2, 2, 1.4, 2],
@@ -188,7 +210,14 @@ def _box(run: Mapping[str, Any]) -> tuple[float, float, float, float]:
 
 def _index(steps: np.ndarray, t: np.ndarray) -> list[rr.TimeColumn]:
     return [rr.TimeColumn(STEP, sequence=np.asarray(steps, dtype=np.int64)),
-            rr.TimeColumn(SIM_TIME, duration=np.asarray(t, dtype=np.float64))]
+            rr.TimeColumn(SIM_TIME, duration=sim_time_ns(t))]
+
+
+def sim_time_ns(t: np.ndarray) -> np.ndarray:
+    """The ``sim_time`` timeline: t in nanoseconds, rounded to SIM_TIME_QUANTUM (2^16 ns, 6.6e-5 in
+    t) so that its low bytes are zero and the file's LZ4 compresses the column (~4 % of a file)."""
+    q = SIM_TIME_QUANTUM
+    return (np.round(np.asarray(t, dtype=np.float64) * (1e9 / q)).astype(np.int64) * q).astype("timedelta64[ns]")
 
 
 def _strings(col: pd.Series) -> np.ndarray:
@@ -200,12 +229,89 @@ def _strings(col: pd.Series) -> np.ndarray:
     return col.fillna("").to_numpy(dtype=object)
 
 
-def _strips(segments: np.ndarray) -> pa.Array:
-    """(k, 2, 2) float32 segments as a LineStrip2D arrow array (rerun's own path loops in Python)."""
-    k = len(segments)
-    points = pa.FixedSizeListArray.from_arrays(pa.array(segments.reshape(-1), type=pa.float32()), 2)
-    strips = pa.ListArray.from_arrays(pa.array(np.arange(0, 2 * k + 1, 2, dtype=np.int32)), points)
+def _strips(points: np.ndarray, offsets: np.ndarray) -> pa.Array:
+    """Polylines as a LineStrip2D arrow array: strip k is ``points[offsets[k]:offsets[k+1]]``
+    (float32 (m, 2); rerun's own path loops in Python)."""
+    pts = pa.FixedSizeListArray.from_arrays(pa.array(np.ascontiguousarray(points, np.float32).reshape(-1)), 2)
+    strips = pa.ListArray.from_arrays(pa.array(np.asarray(offsets, dtype=np.int32)), pts)
     return strips.cast(rr.components.LineStrip2DBatch._ARROW_DATATYPE)
+
+
+def trail_breaks(xy: np.ndarray, hidden: float) -> np.ndarray:
+    """Where a trail is cut into strips: indices 0 = b_0 < b_1 < ... = last of the path ``xy``.
+
+    Strip k (points b_{k-1}..b_k) is logged at b_k, so at any moment the drawn trail ends at
+    the last break, less than ``hidden`` of path length behind the body: with ``hidden`` below
+    the body's radius (less the trail's width) that part lies under the body's disk, which is
+    drawn over its trail, and the view shows the same as one segment per row would.
+    """
+    n = len(xy)
+    if n <= 1 or hidden <= 0:
+        return np.arange(n)
+    length = np.r_[0.0, np.cumsum(np.hypot(*np.diff(xy, axis=0).T))]
+    return _breaks(length, float(hidden))
+
+
+@njit(cache=True)
+def _breaks(length: np.ndarray, hidden: float) -> np.ndarray:  # pragma: no cover - compiled
+    out = np.empty(len(length), dtype=np.int64)
+    out[0], k, b = 0, 1, 0
+    n = len(length)
+    while b < n - 1:
+        nb = int(np.searchsorted(length, length[b] + hidden))
+        b = min(max(nb, b + 1), n - 1)
+        out[k] = b
+        k += 1
+    return out[:k]
+
+
+@njit(cache=True)
+def _simplify(xy: np.ndarray, breaks: np.ndarray, tol: float) -> np.ndarray:  # pragma: no cover - compiled
+    keep = np.zeros(len(xy), dtype=np.bool_)
+    stack = np.empty((len(xy) + 1, 2), dtype=np.int64)
+    for j in range(len(breaks)):
+        keep[breaks[j]] = True
+    for j in range(len(breaks) - 1):
+        top = 0
+        stack[0, 0], stack[0, 1] = breaks[j], breaks[j + 1]
+        top = 1
+        while top > 0:
+            top -= 1
+            a, b = stack[top, 0], stack[top, 1]
+            if b - a < 2:
+                continue
+            dx, dy = xy[b, 0] - xy[a, 0], xy[b, 1] - xy[a, 1]
+            norm = np.hypot(dx, dy)
+            far, k = -1.0, a + 1
+            for i in range(a + 1, b):
+                rx, ry = xy[i, 0] - xy[a, 0], xy[i, 1] - xy[a, 1]
+                d = abs(rx * dy - ry * dx) / norm if norm > 0 else np.hypot(rx, ry)
+                if d > far:
+                    far, k = d, i
+            if far > tol:
+                keep[k] = True
+                stack[top, 0], stack[top, 1] = a, k
+                stack[top + 1, 0], stack[top + 1, 1] = k, b
+                top += 2
+    return keep
+
+
+def simplify(xy: np.ndarray, breaks: np.ndarray, tol: float) -> np.ndarray:
+    """Which points of the polyline ``xy`` Douglas-Peucker keeps at tolerance ``tol``, run between
+    consecutive ``breaks`` (always kept): every dropped point is within ``tol`` of the drawn line."""
+    return _simplify(np.ascontiguousarray(xy, dtype=np.float64), np.asarray(breaks, dtype=np.int64), float(tol))
+
+
+def _trail_strips(xy: np.ndarray, breaks: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Points (float32) and offsets of the strips between consecutive ``breaks`` (the first: a
+    dot), each simplified within TRAIL_TOLERANCE (far below the trail's width)."""
+    kept = np.flatnonzero(simplify(xy, breaks, TRAIL_TOLERANCE))
+    lo = np.searchsorted(kept, breaks[:-1])
+    lengths = np.searchsorted(kept, breaks[1:]) - lo + 1  # strip k: kept[lo[k]] .. the next break
+    offsets = np.r_[0, 2, 2 + np.cumsum(lengths)]
+    within = np.arange(offsets[-1] - 2) - np.repeat(offsets[1:-1] - 2, lengths)
+    idx = np.r_[0, 0, kept[np.repeat(lo, lengths) + within]]
+    return xy[idx].astype(np.float32), offsets
 
 
 def _event_texts(ev: dict[str, np.ndarray]) -> tuple[list[str], list[str]]:
@@ -249,10 +355,11 @@ def _log_content(rec: rr.RecordingStream, run: Mapping[str, Any], bodies: pd.Dat
           for i in range(n)],
         ("world/robot", rr.Points2D.from_fields(radii=robot_radius, colors=[ROBOT_COLOR], labels="robot",
                                                 draw_order=30)),
-        ("world/trails/robot", rr.LineStrips2D.from_fields(radii=0.12, colors=[ROBOT_TRAIL_COLOR], draw_order=10)),
-        ("world/trails/parts", rr.LineStrips2D.from_fields(radii=0.3, colors=[PART_TRAIL_COLOR], draw_order=11)),
-        ("plots/potential", rr.SeriesLines(names="active potential", colors=[255, 140, 0])),
-        ("plots/clearance", rr.SeriesLines(names="smallest clearance", colors=[80, 200, 255])),
+        ("world/trails/robot", rr.LineStrips2D.from_fields(radii=ROBOT_TRAIL_RADIUS, colors=[ROBOT_TRAIL_COLOR],
+                                                          draw_order=10)),
+        ("world/trails/parts", rr.LineStrips2D.from_fields(radii=PART_TRAIL_RADIUS, colors=[PART_TRAIL_COLOR],
+                                                          draw_order=11)),
+        ("world/robot", rr.SeriesLines(names=list(SERIES), colors=list(SERIES.values()))),
         ("status/mode", rr.StateConfiguration(values=list(MODES), colors=[MODE_COLORS[m] for m in MODES])),
         ("status/active_part", rr.StateConfiguration(values=[NO_PART, *[f"part{i}" for i in range(n)]])),
     ]
@@ -286,31 +393,45 @@ def _log_content(rec: rr.RecordingStream, run: Mapping[str, Any], bodies: pd.Dat
     first = np.ones((1, n), dtype=bool)
     moved = np.vstack([first, np.any(xy32[1:] != xy32[:-1], axis=2)])
     recolored = np.vstack([first, np.any(colors[1:] != colors[:-1], axis=2)])
+    for i in range(n):  # one chunk per part: position and colour at every row where either changes
+        r = np.flatnonzero(moved[:, i] | recolored[:, i])
+        rec.send_columns(f"world/parts/p{i}", indexes=_index(steps[r], t[r]),
+                         columns=rr.Points2D.columns(positions=xy32[r, i], colors=colors[r, i]))
+    # the robot and the series: one row per logged state, in one entity (a row costs 32 bytes of
+    # row id and timelines per entity, more than its data)
+    series = np.column_stack([states["potential"].to_numpy(np.float64), states["clearance"].to_numpy(np.float64)])
+    rec.send_columns("world/robot", indexes=idx, columns=[
+        *rr.Points2D.columns(positions=robot_xy),
+        *rr.Scalars.columns(scalars=series)])
+
+    # trails: polylines cut where the body has gone nearly its radius since the last cut, each
+    # logged at its last point (see trail_breaks: what is not drawn yet is under the body)
+    robot64 = np.column_stack([states["robot_x"].to_numpy(np.float64), states["robot_y"].to_numpy(np.float64)])
+    br = trail_breaks(robot64, robot_radius - ROBOT_TRAIL_RADIUS - TRAIL_MARGIN)
+    pts, offs = _trail_strips(robot64, br)
+    rec.send_columns("world/trails/robot", indexes=_index(steps[br], t[br]),
+                     columns=rr.LineStrips2D.columns(strips=_strips(pts, offs)))
+    moved[0] = False
+    at_rows, strips = [], []
     for i in range(n):
         r = np.flatnonzero(moved[:, i])
-        rec.send_columns(f"world/parts/p{i}", indexes=_index(steps[r], t[r]),
-                         columns=rr.Points2D.columns(positions=xy32[r, i]))
-        r = np.flatnonzero(recolored[:, i])
-        rec.send_columns(f"world/parts/p{i}", indexes=_index(steps[r], t[r]),
-                         columns=rr.Points2D.columns(colors=colors[r, i]))
-    rec.send_columns("world/robot", indexes=idx, columns=rr.Points2D.columns(positions=robot_xy))
-
-    # trails: one segment per row, from the previous row's position (the first is a dot)
-    prev_robot = np.vstack([robot_xy[:1], robot_xy[:-1]])
-    rec.send_columns("world/trails/robot", indexes=idx,
-                     columns=rr.LineStrips2D.columns(strips=_strips(np.stack([prev_robot, robot_xy], axis=1))))
-    moved[0] = False
-    mrows = np.flatnonzero(moved.any(axis=1))
-    if len(mrows):
-        mrow, mpart = np.nonzero(moved[mrows])
-        segs = np.stack([xy32[mrows[mrow] - 1, mpart], xy32[mrows[mrow], mpart]], axis=1)  # (segments, 2, 2)
-        rec.send_columns("world/trails/parts", indexes=_index(steps[mrows], t[mrows]),
-                         columns=rr.LineStrips2D.columns(strips=_strips(segs)).partition(moved[mrows].sum(axis=1)))
-
-    rec.send_columns("plots/potential", indexes=idx,
-                     columns=rr.Scalars.columns(scalars=states["potential"].to_numpy(np.float64)))
-    rec.send_columns("plots/clearance", indexes=idx,
-                     columns=rr.Scalars.columns(scalars=states["clearance"].to_numpy(np.float64)))
+        if not len(r):
+            continue
+        rows_i = np.r_[r[0] - 1, r]  # the part's path: where it was before it first moved, then every move
+        br = trail_breaks(xy[rows_i, i], float(radii[i]) - PART_TRAIL_RADIUS - TRAIL_MARGIN)
+        pts, offs = _trail_strips(xy[rows_i, i], br)
+        at_rows.append(rows_i[br[1:]])
+        strips += [pts[a:b] for a, b in zip(offs[1:-1], offs[2:], strict=True)]  # not the first dot
+    if at_rows:
+        rows_all = np.concatenate(at_rows)
+        order = np.argsort(rows_all, kind="stable")
+        rows_all = rows_all[order]
+        strips = [strips[k] for k in order]
+        urows, counts = np.unique(rows_all, return_counts=True)
+        offsets = np.r_[0, np.cumsum([len(q) for q in strips])]
+        rec.send_columns("world/trails/parts", indexes=_index(steps[urows], t[urows]),
+                         columns=rr.LineStrips2D.columns(strips=_strips(np.concatenate(strips), offsets))
+                         .partition(counts))
 
     # state lanes: only the rows where mode or active part changes
     ch = np.flatnonzero(np.r_[True, (mode[1:] != mode[:-1]) | (active[1:] != active[:-1])])
@@ -355,10 +476,14 @@ def build_recording(
     with io.atomic_path(path) if path is not None else _no_file() as tmp:
         sinks: list[Any] = []
         if tmp is not None:
-            sinks.append(rr.FileSink(tmp))
+            # no footer (the chunk manifest for random access): ~110 KB a file, a third of a
+            # recording; the viewer, RrdReader.stream() and the catalog server read the file
+            # without it (`rerun rrd optimize` adds one). Rerun warns about it on stderr.
+            sinks.append(rr.FileSink(tmp, write_footer=False))
         if connect is not None:
             sinks.append(rr.GrpcSink(connect))
-        rec.set_sinks(*sinks, default_blueprint=blueprint(_box(run)))
+        with _quiet_stderr():
+            rec.set_sinks(*sinks, default_blueprint=blueprint(_box(run)))
         _log_content(rec, run, bodies, states, events)
         rec.disconnect()  # flush, write the footer and close the file (then it is renamed)
 
@@ -366,6 +491,22 @@ def build_recording(
 @contextlib.contextmanager
 def _no_file() -> Iterator[None]:
     yield None
+
+
+@contextlib.contextmanager
+def _quiet_stderr() -> Iterator[None]:
+    """Silence file descriptor 2 for a moment: the footer-less FileSink's warning is printed by
+    Rerun's Rust logger when the sinks are set, and no Rerun setting turns off that one line."""
+    sys.stderr.flush()
+    saved = os.dup(2)
+    null = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(null, 2)
+        yield
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)
+        os.close(null)
 
 
 def write_run_recording(spec: RunSpec, res: RunResult, path: Path | None, *, connect: str | None = None) -> None:
