@@ -6,7 +6,8 @@ its bodies rows, its states and its events) and is the only code that logs to Re
 recording streamed right after a run is simulated (``write_run_recording``) and one rebuilt
 later from the tables (``disk-assembly log``) hold the same content by construction.
 
-Content of a recording (application id ``disk_assembly``, recording id ``<study>/<run_id>``;
+Content of a recording (application id ``disk_assembly``, recording id ``<study>.<run_id>``, shown
+as ``<study>/<run_id>``;
 timelines ``step`` (integration step) and ``sim_time`` (simulated time, rounded to 2^16 ns), no
 wall clock):
 
@@ -100,7 +101,13 @@ _PROBLEM_KEYS = ("ws_xmin", "ws_xmax", "ws_ymin", "ws_ymax", "robot_radius", "ro
 
 
 def recording_id(study: str, run_id: str) -> str:
-    """Explicit and stable: the same run always gets the same id (workers must not share one)."""
+    """Explicit and stable: the same run always gets the same id (workers must not share one).
+    No ``/`` in it: the catalog server (``serve``) would have to rename such an id."""
+    return f"{study}.{run_id}"
+
+
+def recording_name(study: str, run_id: str) -> str:
+    """What the viewer lists a recording as."""
     return f"{study}/{run_id}"
 
 
@@ -334,7 +341,7 @@ def _log_content(rec: rr.RecordingStream, run: Mapping[str, Any], bodies: pd.Dat
     robot_radius = float(bodies["radius"].to_numpy(np.float64)[is_robot][0])
 
     # --- properties: the run's row of runs.parquet, in three groups
-    rec.send_recording_name(recording_id(run["study"], run["run_id"]))
+    rec.send_recording_name(recording_name(run["study"], run["run_id"]))
     params = {k: run[k] for k in _PARAM_KEYS if k in run}
     problem = {k: run[k] for k in _PROBLEM_KEYS if k in run}
     rest = {k: v for k, v in run.items() if k not in params and k not in problem and v is not None}
