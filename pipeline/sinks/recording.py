@@ -489,7 +489,7 @@ def build_recording(
             sinks.append(rr.FileSink(tmp, write_footer=False))
         if connect is not None:
             sinks.append(rr.GrpcSink(connect))
-        with _quiet_stderr():
+        with quiet_stderr():
             rec.set_sinks(*sinks, default_blueprint=blueprint(_box(run)))
         _log_content(rec, run, bodies, states, events)
         rec.disconnect()  # flush, write the footer and close the file (then it is renamed)
@@ -501,7 +501,7 @@ def _no_file() -> Iterator[None]:
 
 
 @contextlib.contextmanager
-def _quiet_stderr() -> Iterator[None]:
+def quiet_stderr() -> Iterator[None]:
     """Silence file descriptor 2 for a moment: the footer-less FileSink's warning is printed by
     Rerun's Rust logger when the sinks are set, and no Rerun setting turns off that one line."""
     sys.stderr.flush()
