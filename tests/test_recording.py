@@ -107,7 +107,7 @@ def temporal_chunks(st, entity):
 def test_ids_timelines_and_no_wall_clock(study, rid):
     r = RrdReader(study / "recordings" / f"{rid}.rrd")
     (entry,) = r.recordings()
-    assert (entry.application_id, entry.recording_id) == ("disk_assembly", f"smoke.{rid}")
+    assert (entry.application_id, entry.recording_id) == ("disk_assembly", f"smoke_{rid}")
     assert len(r.blueprints()) == 1
     timelines = set()
     for ch in r.stream().collect().stream():
@@ -324,7 +324,7 @@ def test_failed_build_leaves_old_file_and_no_temp(study, tables, tmp_path, monke
     assert [p.name for p in target.parent.iterdir()] == [f"{rid}.rrd"]
     monkeypatch.undo()
     recording.build_recording(row, bodies, tables["states"][rid], events, target)
-    assert RrdReader(target).recordings()[0].recording_id == f"smoke.{rid}"
+    assert RrdReader(target).recordings()[0].recording_id == f"smoke_{rid}"
     assert [p.name for p in target.parent.iterdir()] == [f"{rid}.rrd"]
 
 
@@ -463,8 +463,8 @@ def test_connect_streams_each_run_to_a_viewer(tmp_path, tables):
         warnings.simplefilter("ignore")  # a server stopped by a signal may write no footer
         reader = RrdReader(saved)
         ids = {e.recording_id for e in reader.recordings()}
-        assert ids == {f"smoke.{rid}" for rid in RUNS}
-        (entry,) = [e for e in reader.recordings() if e.recording_id == "smoke.a-00"]
+        assert ids == {f"smoke_{rid}" for rid in RUNS}
+        (entry,) = [e for e in reader.recordings() if e.recording_id == "smoke_a-00"]
         st = reader.stream(store=entry).collect()
     robot = st.reader(index="step", contents="/world/robot").to_arrow_table().sort_by("step")
     np.testing.assert_allclose(points(robot, "/world/robot:Points2D:positions"),

@@ -1,4 +1,4 @@
-"""Command line: ``disk-assembly simulate | sweep | log | view | compare | analyse | policies | studies``.
+"""Command line: ``disk-assembly simulate | sweep | log | view | compare | serve | analyse | policies | studies``.
 
 Thin on purpose: each command module parses, calls the package, reports; this module only
 assembles them into one typer app. Errors a user can cause arrive as InputError and leave
@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import typer
 
-from pipeline.cli import analyse, compare, info, log, simulate, sweep, view
+from pipeline.cli import analyse, compare, info, log, serve, simulate, sweep, view
 
 app = typer.Typer(
     help="Reactive assembly of disk parts by a disk robot (Bozma & Koditschek 1995): "
@@ -24,6 +24,7 @@ app.command()(sweep.sweep)
 app.command()(log.log)
 app.command()(view.view)
 app.command()(compare.compare)
+app.command()(serve.serve)
 app.command()(analyse.analyse)
 app.command()(info.policies)
 app.command()(info.studies)

@@ -162,7 +162,7 @@ def build_compare(members: Sequence[Member], out: Path, align: str = "step") -> 
     if len(members) < 2:
         raise InputError("compare: give at least two runs")
     roots = unique_labels([m.label for m in members])
-    rec = rr.RecordingStream(APPLICATION_ID, recording_id="compare." + ".".join(roots))
+    rec = rr.RecordingStream(APPLICATION_ID, recording_id=re.sub(r"[^A-Za-z0-9_-]", "-", "compare_" + "_".join(roots)))
     rec.set_log_time_enabled(False)
     with io.atomic_path(out) as tmp:
         with quiet_stderr():

@@ -164,3 +164,17 @@ def manifest_lines(recordings_dir: Path) -> list[str]:
 def write_manifest(recordings_dir: Path, path: Path) -> None:
     """The log stage's declared output: every recording with its digests (changes with the tables)."""
     io.write_text("".join(line + "\n" for line in manifest_lines(recordings_dir)), path)
+
+
+def stale_recordings(study_dir: Path) -> list[tuple[str, str]]:
+    """(run id, why) of every recording in ``study_dir/recordings`` not matching the study's tables."""
+    paths = sorted((study_dir / "recordings").glob("*.rrd"))
+    runs = io.read_table(study_dir / "runs.parquet")
+    known = set(runs["run_id"].astype(str))
+    stale = [(p.stem, "not a run of runs.parquet") for p in paths if p.stem not in known]
+    tasks = plan_log(study_dir, [p.stem for p in paths if p.stem in known], require_states=False) if known else []
+    for task in tasks:
+        why = staleness(task.path, task)
+        if why is not None:
+            stale.append((task.run_id, why))
+    return stale

@@ -6,7 +6,7 @@ its bodies rows, its states and its events) and is the only code that logs to Re
 recording streamed right after a run is simulated (``write_run_recording``) and one rebuilt
 later from the tables (``disk-assembly log``) hold the same content by construction.
 
-Content of a recording (application id ``disk_assembly``, recording id ``<study>.<run_id>``, shown
+Content of a recording (application id ``disk_assembly``, recording id ``<study>_<run_id>``, shown
 as ``<study>/<run_id>``;
 timelines ``step`` (integration step) and ``sim_time`` (simulated time, rounded to 2^16 ns), no
 wall clock):
@@ -46,6 +46,7 @@ import dataclasses
 import hashlib
 import json
 import math
+import re
 import os
 import sys
 import warnings
@@ -102,8 +103,9 @@ _PROBLEM_KEYS = ("ws_xmin", "ws_xmax", "ws_ymin", "ws_ymax", "robot_radius", "ro
 
 def recording_id(study: str, run_id: str) -> str:
     """Explicit and stable: the same run always gets the same id (workers must not share one).
-    No ``/`` in it: the catalog server (``serve``) would have to rename such an id."""
-    return f"{study}.{run_id}"
+    Only letters, digits, ``-`` and ``_``: the catalog server (``serve``) renames any other id
+    ("Application ID requires migration": ``/`` and ``.`` are both renamed)."""
+    return re.sub(r"[^A-Za-z0-9_-]", "-", f"{study}_{run_id}")
 
 
 def recording_name(study: str, run_id: str) -> str:

@@ -21,7 +21,7 @@ from urllib.parse import quote
 
 from pipeline import io
 from pipeline.errors import InputError
-from pipeline.sinks.logstage import check_fresh
+from pipeline.sinks.logstage import check_fresh, stale_recordings
 
 
 def viewer_executable() -> str:
@@ -238,3 +238,75 @@ def screenshot(recording: Path, png: Path, *, size: tuple[int, int] = (1600, 900
         os.replace(tmp, png)
     finally:
         tmp.unlink(missing_ok=True)
+
+
+def dataset_name(study_dir: Path) -> str:
+    """The catalog dataset a study's recordings are served as: the directory's name."""
+    import re
+
+    return re.sub(r"[^A-Za-z0-9_.-]+", "_", study_dir.resolve().name) or "study"
+
+
+def check_study_recordings(study_dir: Path) -> list[Path]:
+    """A study's recordings, all matching its tables (else one line naming how to rebuild them)."""
+    if not (study_dir / "runs.parquet").exists():
+        raise InputError(f"{study_dir}: not a study directory (no runs.parquet; run `disk-assembly simulate` first)")
+    paths = sorted((study_dir / "recordings").glob("*.rrd"))
+    if not paths:
+        raise InputError(f"{study_dir}: no recordings (make them with `disk-assembly log {study_dir}`)")
+    stale = stale_recordings(study_dir)
+    if stale:
+        rid, why = stale[0]
+        more = f" (and {len(stale) - 1} more)" if len(stale) > 1 else ""
+        raise InputError(f"{study_dir / 'recordings' / (rid + '.rrd')}: stale: {why}{more}; rebuild them with "
+                         f"`disk-assembly log {study_dir}`")
+    return paths
+
+
+def catalog_server(study_dir: Path, *, bind: str = "127.0.0.1", port: int = 0) -> Any:
+    """Rerun's catalog server over a study's recordings, one dataset named after the study
+    (``rr.server.Server``; a context manager, stopped on exit). Checks freshness first."""
+    import warnings
+
+    import rerun as rr
+
+    check_study_recordings(study_dir)
+    if port and _listening(connect_host(bind), port):
+        raise InputError(f"--port {port}: already in use on {connect_host(bind)}; pick another port")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # footer-less recordings: the reader says so, the server reads them
+        return rr.server.Server(host=bind, port=port or None,
+                                datasets={dataset_name(study_dir): str(study_dir / "recordings")})
+
+
+def catalog_url(server: Any, bind: str) -> str:
+    """``rerun+http://HOST:PORT`` of a running catalog server (the host a client can connect to)."""
+    port = int(server.url().rstrip("/").rsplit(":", 1)[1])
+    return f"rerun+http://{connect_host(bind)}:{port}"
+
+
+def start_web_viewer_for(url: str, *, bind: str = "127.0.0.1", web_port: int = 9090,
+                         timeout: float = 30.0) -> subprocess.Popen[bytes]:
+    """The web viewer (shipped ``rerun`` binary) serving its page on ``bind:web_port``, opening ``url``."""
+    host = connect_host(bind)
+    if _listening(host, web_port):
+        raise InputError(f"--web-port {web_port}: already in use on {host}; pick another port")
+    cmd = [viewer_executable(), "--serve-web", "--bind", bind, "--web-viewer-port", str(web_port), url]
+    proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            env=viewer_env())
+    deadline = time.monotonic() + timeout
+    while not _listening(host, web_port, timeout=0.2):
+        if proc.poll() is not None or time.monotonic() > deadline:
+            _stop(proc)
+            raise InputError(f"the web viewer did not start on {host}:{web_port}")
+        time.sleep(0.1)
+    atexit.register(_stop, proc)
+    return proc
+
+
+def open_native_viewer(url: str) -> None:
+    """A native viewer window on ``url`` (detached; needs a display)."""
+    if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+        raise InputError("--open: no display (DISPLAY is not set); use --web and open the printed URL")
+    subprocess.Popen([viewer_executable(), url], stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                     stderr=subprocess.DEVNULL, env=viewer_env(), start_new_session=True)

@@ -1,0 +1,75 @@
+"""`disk-assembly serve`: Rerun's catalog server over a study's recordings, queried like the viewer would."""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pandas as pd
+import pytest
+from typer.testing import CliRunner
+
+from pipeline.cli import app
+from pipeline.sinks import viewers
+from tests.test_recording import free_port, listen_addresses, wait_listening
+
+runner = CliRunner()
+
+
+@pytest.fixture(scope="module")
+def study(tmp_path_factory):
+    out = tmp_path_factory.mktemp("serve") / "smoke"
+    r = runner.invoke(app, ["simulate", "--study", "smoke", "--starts", "2", "--out", str(out), "-q"])
+    assert r.exit_code == 0, r.output
+    return out
+
+
+def test_catalog_query_equals_the_tables(study):
+    runs = pd.read_parquet(study / "runs.parquet").set_index("run_id")
+    with viewers.catalog_server(study, port=0) as server:
+        assert listen_addresses(int(viewers.catalog_url(server, "127.0.0.1").rsplit(":", 1)[1])) == {"127.0.0.1"}
+        ds = server.client().get_dataset(viewers.dataset_name(study))
+        assert sorted(ds.segment_ids()) == sorted(f"smoke_{rid}" for rid in runs.index)  # ids need no renaming
+        table = ds.segment_table().to_pandas().set_index("property:run:run_id")
+        for col in ("goal", "success", "switches", "steps", "termination"):
+            got = table[f"property:run:{col}"].map(lambda v: v[0] if isinstance(v, (list, np.ndarray)) else v)
+            assert got.sort_index().tolist() == runs[col].sort_index().tolist(), col
+        for col in ("npl", "rpl"):
+            got = table[f"property:run:{col}"].map(lambda v: v[0] if isinstance(v, (list, np.ndarray)) else v)
+            np.testing.assert_array_equal(got.sort_index().to_numpy(float), runs[col].sort_index().to_numpy(float))
+        # a dataframe query across every recording: the robot's rows per run = the states rows
+        df = ds.filter_contents(["/world/robot"]).reader(index="step").to_pandas()
+        counts = df.groupby("rerun_segment_id").size()
+        want = {f"smoke_{rid}": len(pd.read_parquet(study / "states" / f"{rid}.parquet")) for rid in runs.index}
+        assert counts.to_dict() == want
+        rid = runs.index[0]
+        one = df[df["rerun_segment_id"] == f"smoke_{rid}"].sort_values("step")
+        xy = np.array([v[0] for v in one["/world/robot:Points2D:positions"]])
+        states = pd.read_parquet(study / "states" / f"{rid}.parquet")
+        np.testing.assert_allclose(xy, states[["robot_x", "robot_y"]].to_numpy(), atol=1e-4)
+
+
+def test_serve_refuses_stale_recordings(study, tmp_path):
+    d = tmp_path / "s"
+    shutil.copytree(study, d)
+    shutil.copy(d / "recordings" / "a-01.rrd", d / "recordings" / "a-00.rrd")
+    r = runner.invoke(app, ["serve", str(d), "--port", "0"])
+    assert r.exit_code == 2 and "stale" in r.stderr and f"disk-assembly log {d}" in r.stderr, r.output
+    assert len(r.stderr.strip().splitlines()) == 1
+
+
+def test_serve_command_prints_the_address_and_listens_on_localhost(study):
+    port = free_port()
+    proc = subprocess.Popen([sys.executable, "-m", "pipeline", "serve", str(study), "--port", str(port)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        wait_listening(port, timeout=60)
+        assert listen_addresses(port) == {"127.0.0.1"}
+        time.sleep(0.5)
+    finally:
+        proc.terminate()
+        stdout, _ = proc.communicate(timeout=30)
+    assert f"rerun+http://127.0.0.1:{port}" in stdout
