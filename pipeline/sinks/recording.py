@@ -46,8 +46,8 @@ import dataclasses
 import hashlib
 import json
 import math
-import re
 import os
+import re
 import sys
 import warnings
 from collections.abc import Iterator, Mapping
