@@ -379,7 +379,9 @@ def test_log_unknown_run(study):
 
 
 def test_view_bad_targets(study, tmp_path):
-    assert "choose a run" in one_line_error(cli("view", study))
+    assert "one run at a time" in one_line_error(cli("view", study, "--screenshot", tmp_path / "x.png"))
+    assert "--goal z" in one_line_error(cli("view", study, "--goal", "z"))
+    assert "--run zz-99" in one_line_error(cli("view", study, "--run", "a-00", "--run", "zz-99"))
     assert "no such run" in one_line_error(cli("view", study / "zz-99"))
     assert "no such recording" in one_line_error(cli("view", tmp_path / "nothing" / "a-00"))
     assert "disk-assembly log" in one_line_error(cli("view", study / "recordings" / "zz-99.rrd"))
@@ -396,6 +398,7 @@ def test_view_without_display(study, monkeypatch):
     monkeypatch.delenv("DISPLAY", raising=False)
     monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
     assert "no display" in one_line_error(cli("view", study / "a-00"))
+    assert "no display" in one_line_error(cli("view", study))  # every run, in one viewer
     assert "no display" in one_line_error(cli("simulate", "--study", "smoke", "--goal", "a", "--starts", 1,
                                               "--spawn", "--out", study.parent / "spawned"))
 
@@ -602,3 +605,22 @@ def test_trail_breaks_and_simplify():
     line = np.array([[0.0, 0], [1, 0], [2, 0], [3, 0]])
     assert recording.simplify(line, np.array([0, 3]), 1e-6).tolist() == [True, False, False, True]
     assert recording.trail_breaks(xy[:1], 1.0).tolist() == [0]
+
+
+def test_several_runs_of_a_study_in_one_viewer(study, tmp_path):
+    """`view STUDY_DIR [--goal G] [--run ID ...]`: the chosen recordings plus one layout (.rbl) for
+    them all, with the recordings list (the blueprint panel) shown."""
+    rec = study / "recordings"
+    assert viewers.resolve_study_recordings(study) == [rec / "a-00.rrd", rec / "f-00.rrd"]
+    assert viewers.resolve_study_recordings(study, goals=["f"]) == [rec / "f-00.rrd"]
+    assert viewers.resolve_study_recordings(study, run_ids=["f-00", "a-00"]) == [rec / "a-00.rrd", rec / "f-00.rrd"]
+    def panel_state(path):  # PanelState: 2 collapsed, 3 expanded
+        r = RrdReader(path)
+        (entry,) = r.blueprints()
+        assert entry.application_id == recording.APPLICATION_ID
+        for ch in r.stream(store=entry).collect().stream():
+            if ch.entity_path == "/blueprint_panel":
+                return ch.to_record_batch().column("PanelBlueprint:state").to_pylist()[0][0]
+
+    assert panel_state(viewers.layout_file(study, tmp_path)) == 3
+    assert panel_state(rec / "a-00.rrd") == 2

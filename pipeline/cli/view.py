@@ -15,7 +15,10 @@ from pipeline.errors import InputError
 def view(
     target: Annotated[Path, typer.Argument(
         help="A recording (.rrd), a study directory with --run RUN_ID, or STUDY_DIR/RUN_ID, e.g. runs/paper/a-07.")],
-    run_id: Annotated[str | None, typer.Option("--run", help="The run, when TARGET is a study directory.")] = None,
+    run_ids: Annotated[list[str] | None, typer.Option(
+        "--run", help="The run(s), when TARGET is a study directory (repeatable; several open in one viewer).")] = None,
+    goals: Annotated[list[str] | None, typer.Option(
+        "--goal", help="With a study directory: every run of this goal (repeatable).")] = None,
     shot: Annotated[Path | None, typer.Option(
         "--screenshot", metavar="FILE.png", help="Render headless to a PNG (needs xvfb-run) instead of opening a window.")] = None,
     size: Annotated[str, typer.Option("--size", help="Window size of the viewer, WIDTHxHEIGHT.")] = "1600x900",
@@ -24,18 +27,32 @@ def view(
     web_port: Annotated[int, typer.Option("--web-port", min=1, max=65535, help="HTTP port of --web.")] = 9090,
     port: Annotated[int, typer.Option("--port", min=1, max=65535, help="gRPC port of --web.")] = 9876,
 ) -> None:
-    """Open a run's recording in the Rerun viewer shipped with rerun-sdk.
+    """Open a run's recording, or several runs of a study, in the Rerun viewer shipped with rerun-sdk.
 
     [bold]disk-assembly view runs/paper/a-07[/bold] opens runs/paper/recordings/a-07.rrd; so do
     [bold]view runs/paper --run a-07[/bold] and [bold]view runs/paper/recordings/a-07.rrd[/bold].
     With --screenshot FILE.png the viewer renders the end of the run headless (Xvfb and a software
-    renderer) and exits: for reports and tests.
+    renderer) and exits: for reports and tests. [bold]view runs/paper[/bold] (every run),
+    [bold]view runs/paper --goal f[/bold] or [bold]--run a-07 --run f-16[/bold] open several runs in one
+    viewer, with the recordings list shown (one layout for all of them).
     """
     import subprocess
+    import tempfile
 
     from pipeline.sinks import viewers
 
-    path = viewers.resolve_recording(target, run_id)
+    several = target.is_dir() and (bool(goals) or len(run_ids or []) != 1)
+    if several and not run_ids and not goals and len(list((target / "recordings").glob("*.rrd"))) == 1:
+        several = False  # a study with one recording: that one
+    if goals and not target.is_dir():
+        raise InputError("--goal: only with a study directory")
+    if several:
+        paths = viewers.resolve_study_recordings(target, run_ids, goals)
+    else:
+        paths = [viewers.resolve_recording(target, run_ids[0] if run_ids else None)]
+    if shot is not None and len(paths) > 1:
+        raise InputError("--screenshot: one run at a time (choose it with --run)")
+    path = paths[0]
     try:
         w, h = (int(v) for v in size.lower().split("x"))
         if w < 100 or h < 100:
@@ -49,20 +66,29 @@ def view(
         err.print(f"wrote {shot}", highlight=False)
         return
     exe = viewers.viewer_executable()
+    scratch = tempfile.TemporaryDirectory(prefix="disk-assembly-view-")
+    inputs = [str(p) for p in paths]
+    if len(paths) > 1:
+        inputs.append(str(viewers.layout_file(target, Path(scratch.name))))
     if web:
         url = viewers.web_viewer_url(f"rerun+http://{viewers.connect_host(bind)}:{port}/proxy", web_port)
         err.print(f"web viewer: {url}  (press Ctrl-C to stop)", highlight=False, soft_wrap=True)
-        cmd = [exe, "--serve-web", "--bind", bind, "--port", str(port), "--web-viewer-port", str(web_port), str(path)]
+        cmd = [exe, "--serve-web", "--bind", bind, "--port", str(port), "--web-viewer-port", str(web_port), *inputs]
     else:
         import os
 
         if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+            scratch.cleanup()
             raise InputError("no display (DISPLAY is not set): use --web, or --screenshot FILE.png")
         # an open viewer on the default port is handed the file; otherwise a new one listens on 127.0.0.1
-        cmd = [exe, "--bind", bind, "--window-size", f"{w}x{h}", str(path)]
+        cmd = [exe, "--bind", bind, "--window-size", f"{w}x{h}", *inputs]
+    if len(paths) > 1:
+        err.print(f"opening {len(paths)} runs of {target}", highlight=False)
     try:
         rc = subprocess.call(cmd, env=viewers.viewer_env())
     except KeyboardInterrupt:
         rc = 0
+    finally:
+        scratch.cleanup()
     if rc not in (0, 130, -2):
         raise typer.Exit(1)

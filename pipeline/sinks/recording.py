@@ -113,8 +113,11 @@ def recording_name(study: str, run_id: str) -> str:
     return f"{study}/{run_id}"
 
 
-def blueprint(box: tuple[float, float, float, float] | None = None) -> rrb.Blueprint:
+def blueprint(box: tuple[float, float, float, float] | None = None, *, recordings_list: bool = False) -> rrb.Blueprint:
     """The default layout: workspace | potential, clearance, mode lanes, switch events.
+
+    ``recordings_list``: the left panel (the recordings loaded, and the layout) expanded, for
+    several runs in one viewer (``view STUDY_DIR``); a recording's own layout keeps it collapsed.
 
     ``box`` is the workspace (xmin, xmax, ymin, ymax) the 2-D view is framed on. The time panel
     follows the newest data, so a file opens at the end of the run (the whole trail) and a
@@ -149,7 +152,7 @@ def blueprint(box: tuple[float, float, float, float] | None = None) -> rrb.Bluep
         ),
         rrb.TimePanel(timeline=STEP, state="collapsed", play_state="following"),
         rrb.SelectionPanel(state="collapsed"),
-        rrb.BlueprintPanel(state="collapsed"),
+        rrb.BlueprintPanel(state="expanded" if recordings_list else "collapsed"),
     )
 
 

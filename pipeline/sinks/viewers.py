@@ -22,6 +22,7 @@ from urllib.parse import quote
 from pipeline import io
 from pipeline.errors import InputError
 from pipeline.sinks.logstage import check_fresh, stale_recordings
+from pipeline.sinks.recording import APPLICATION_ID, blueprint
 
 
 def viewer_executable() -> str:
@@ -310,3 +311,49 @@ def open_native_viewer(url: str) -> None:
         raise InputError("--open: no display (DISPLAY is not set); use --web and open the printed URL")
     subprocess.Popen([viewer_executable(), url], stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
                      stderr=subprocess.DEVNULL, env=viewer_env(), start_new_session=True)
+
+
+def resolve_study_recordings(study_dir: Path, run_ids: list[str] | None = None,
+                             goals: list[str] | None = None) -> list[Path]:
+    """The recordings of a study chosen by run ids and/or goals (all of them if neither), each
+    checked readable and matching the study's tables."""
+    if not (study_dir / "runs.parquet").exists():
+        raise InputError(f"{study_dir}: no such study directory (no runs.parquet)")
+    runs = io.read_table(study_dir / "runs.parquet")
+    ids = runs["run_id"].astype(str).tolist()
+    if run_ids:
+        bad = [r for r in run_ids if r not in set(ids)]
+        if bad:
+            raise InputError(f"--run {bad[0]}: no such run in {study_dir}")
+    if goals:
+        have = set(runs["goal"].astype(str))
+        bad = [g for g in goals if g not in have]
+        if bad:
+            raise InputError(f"--goal {bad[0]}: no such goal in {study_dir} ({', '.join(sorted(have))})")
+    chosen = [r for r, g in zip(ids, runs["goal"].astype(str), strict=True)
+              if (not run_ids or r in run_ids) and (not goals or g in goals)]
+    if not chosen:
+        raise InputError(f"{study_dir}: no run is both in --run and in --goal")
+    paths = []
+    for rid in chosen:
+        path = study_dir / "recordings" / f"{rid}.rrd"
+        if not path.exists():
+            raise InputError(f"{path}: missing; make it with `disk-assembly log {study_dir} --run {rid}`")
+        paths.append(path)
+    stale = dict(stale_recordings(study_dir))
+    for p in paths:
+        if p.stem in stale:
+            raise InputError(f"{p}: stale: {stale[p.stem]}; rebuild it with "
+                             f"`disk-assembly log {study_dir} --run {p.stem}`")
+        check_recording(p)
+    return paths
+
+
+def layout_file(study_dir: Path, directory: Path) -> Path:
+    """A layout (.rbl) for several of a study's runs in one viewer: the recordings' own layout with
+    the recordings list shown; the viewer applies it to every recording of the application."""
+    runs = io.read_table(study_dir / "runs.parquet")
+    box = tuple(float(runs[k].iloc[0]) for k in ("ws_xmin", "ws_xmax", "ws_ymin", "ws_ymax"))
+    path = directory / "layout.rbl"
+    blueprint(box, recordings_list=True).save(APPLICATION_ID, str(path))  # type: ignore[arg-type]
+    return path
