@@ -21,6 +21,8 @@ from urllib.parse import quote
 
 from pipeline import io
 from pipeline.errors import InputError
+from pipeline.sinks.logstage import check_fresh, stale_recordings
+from pipeline.sinks.recording import APPLICATION_ID, blueprint
 
 
 def viewer_executable() -> str:
@@ -190,8 +192,9 @@ def serve_until_interrupted(proc: subprocess.Popen[bytes], grpc: str, say: Calla
         _stop(proc)
 
 
-def resolve_recording(target: Path, run_id: str | None = None) -> Path:
-    """A recording from ``RUN.rrd``, ``STUDY_DIR --run RUN_ID`` or ``STUDY_DIR/RUN_ID``; checked readable."""
+def resolve_recording(target: Path, run_id: str | None = None, *, fresh: bool = True) -> Path:
+    """A recording from ``RUN.rrd``, ``STUDY_DIR --run RUN_ID`` or ``STUDY_DIR/RUN_ID``; checked readable
+    and (``fresh``) matching its study's tables, if it is in a study directory."""
     if target.is_file():
         if run_id is not None:
             raise InputError(f"--run {run_id}: not needed with a recording file ({target})")
@@ -220,6 +223,8 @@ def resolve_recording(target: Path, run_id: str | None = None) -> Path:
                 raise InputError(f"{rid}: no such run in {study_dir}")
             raise InputError(f"{path}: missing; make it with `disk-assembly log {study_dir} --run {rid}`")
     check_recording(path)
+    if fresh:
+        check_fresh(path)
     return path
 
 
@@ -279,3 +284,123 @@ def screenshot(recording: Path, png: Path, *, size: tuple[int, int] = (1600, 900
         os.replace(tmp, png)
     finally:
         tmp.unlink(missing_ok=True)
+
+
+def dataset_name(study_dir: Path) -> str:
+    """The catalog dataset a study's recordings are served as: the directory's name."""
+    import re
+
+    return re.sub(r"[^A-Za-z0-9_.-]+", "_", study_dir.resolve().name) or "study"
+
+
+def check_study_recordings(study_dir: Path) -> list[Path]:
+    """A study's recordings, all matching its tables (else one line naming how to rebuild them)."""
+    if not (study_dir / "runs.parquet").exists():
+        raise InputError(f"{study_dir}: not a study directory (no runs.parquet; run `disk-assembly simulate` first)")
+    paths = sorted((study_dir / "recordings").glob("*.rrd"))
+    if not paths:
+        raise InputError(f"{study_dir}: no recordings (make them with `disk-assembly log {study_dir}`)")
+    stale = stale_recordings(study_dir)
+    if stale:
+        rid, why = stale[0]
+        more = f" (and {len(stale) - 1} more)" if len(stale) > 1 else ""
+        raise InputError(f"{study_dir / 'recordings' / (rid + '.rrd')}: stale: {why}{more}; rebuild them with "
+                         f"`disk-assembly log {study_dir}`")
+    return paths
+
+
+def catalog_server(study_dir: Path, *, bind: str = "127.0.0.1", port: int = 0) -> Any:
+    """Rerun's catalog server over a study's recordings, one dataset named after the study
+    (``rr.server.Server``; a context manager, stopped on exit). Checks freshness first."""
+    import warnings
+
+    import rerun as rr
+
+    check_study_recordings(study_dir)
+    if port and _listening(connect_host(bind), port):
+        raise InputError(f"--port {port}: already in use on {connect_host(bind)}; pick another port")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # footer-less recordings: the reader says so, the server reads them
+        return rr.server.Server(host=bind, port=port or None,
+                                datasets={dataset_name(study_dir): str(study_dir / "recordings")})
+
+
+def catalog_url(server: Any, bind: str) -> str:
+    """``rerun+http://HOST:PORT`` of a running catalog server (the host a client can connect to)."""
+    port = int(server.url().rstrip("/").rsplit(":", 1)[1])
+    return f"rerun+http://{connect_host(bind)}:{port}"
+
+
+def start_web_viewer_for(url: str, *, bind: str = "127.0.0.1", web_port: int = 9090,
+                         timeout: float = 30.0) -> subprocess.Popen[bytes]:
+    """The web viewer (shipped ``rerun`` binary) serving its page on ``bind:web_port`` through the
+    offline proxy (the page stays on this machine), opening ``url``."""
+    host = connect_host(bind)
+    if _listening(host, web_port):
+        raise InputError(f"--web-port {web_port}: already in use on {host}; pick another port")
+    inner, _ = serve_web_page(bind, web_port, url)
+    cmd = [viewer_executable(), "--serve-web", "--bind", bind, "--web-viewer-port", str(inner), url]
+    proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            env=viewer_env())
+    deadline = time.monotonic() + timeout
+    while not _listening("127.0.0.1", inner, timeout=0.2):
+        if proc.poll() is not None or time.monotonic() > deadline:
+            _stop(proc)
+            raise InputError(f"the web viewer did not start on {host}:{web_port} (its own port {inner})")
+        time.sleep(0.1)
+    atexit.register(_stop, proc)
+    return proc
+
+
+def open_native_viewer(url: str) -> None:
+    """A native viewer window on ``url`` (detached; needs a display)."""
+    if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+        raise InputError("--open: no display (DISPLAY is not set); use --web and open the printed URL")
+    subprocess.Popen([viewer_executable(), url], stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                     stderr=subprocess.DEVNULL, env=viewer_env(), start_new_session=True)
+
+
+def resolve_study_recordings(study_dir: Path, run_ids: list[str] | None = None,
+                             goals: list[str] | None = None) -> list[Path]:
+    """The recordings of a study chosen by run ids and/or goals (all of them if neither), each
+    checked readable and matching the study's tables."""
+    if not (study_dir / "runs.parquet").exists():
+        raise InputError(f"{study_dir}: no such study directory (no runs.parquet)")
+    runs = io.read_table(study_dir / "runs.parquet")
+    ids = runs["run_id"].astype(str).tolist()
+    if run_ids:
+        bad = [r for r in run_ids if r not in set(ids)]
+        if bad:
+            raise InputError(f"--run {bad[0]}: no such run in {study_dir}")
+    if goals:
+        have = set(runs["goal"].astype(str))
+        bad = [g for g in goals if g not in have]
+        if bad:
+            raise InputError(f"--goal {bad[0]}: no such goal in {study_dir} ({', '.join(sorted(have))})")
+    chosen = [r for r, g in zip(ids, runs["goal"].astype(str), strict=True)
+              if (not run_ids or r in run_ids) and (not goals or g in goals)]
+    if not chosen:
+        raise InputError(f"{study_dir}: no run is both in --run and in --goal")
+    paths = []
+    for rid in chosen:
+        path = study_dir / "recordings" / f"{rid}.rrd"
+        if not path.exists():
+            raise InputError(f"{path}: missing; make it with `disk-assembly log {study_dir} --run {rid}`")
+        paths.append(path)
+    stale = dict(stale_recordings(study_dir))
+    for p in paths:
+        if p.stem in stale:
+            raise InputError(f"{p}: stale: {stale[p.stem]}; rebuild it with "
+                             f"`disk-assembly log {study_dir} --run {p.stem}`")
+        check_recording(p)
+    return paths
+
+
+def layout_file(study_dir: Path, directory: Path) -> Path:
+    """A layout (.rbl) for several of a study's runs in one viewer: the recordings' own layout with
+    the recordings list shown; the viewer applies it to every recording of the application."""
+    runs = io.read_table(study_dir / "runs.parquet")
+    box = tuple(float(runs[k].iloc[0]) for k in ("ws_xmin", "ws_xmax", "ws_ymin", "ws_ymax"))
+    path = directory / "layout.rbl"
+    blueprint(box, recordings_list=True).save(APPLICATION_ID, str(path))  # type: ignore[arg-type]
+    return path
