@@ -179,6 +179,11 @@ class RunResult:
         trace: logged states, shape (rows, 8 + 2N), columns as in ``trace_columns``; read it
             through ``states``.
         events: switch events, shape (rows, 7), columns as in ``EVENT_COLUMNS``.
+        failure: why a run that was not assembled ended, in words a method can say more
+            precisely than ``termination`` (the planner: ``infeasible: <check> ...``,
+            ``budget: moves``, ``budget: time``, ``stuck: ...``); empty when the method says
+            nothing more (runs.parquet then derives it from ``termination``, see
+            :func:`failure_reason`).
 
     """
 
@@ -195,18 +200,19 @@ class RunResult:
     evaluations: int
     trace: np.ndarray
     events: np.ndarray
+    failure: str = ""
 
     @classmethod
     def from_paths(cls, problem: Problem, *, termination: str, steps: int, switches: int, robot_path: float,
                    part_path: float, t_final: float, pi_budget: float, evaluations: int, trace: np.ndarray,
-                   events: np.ndarray) -> RunResult:
+                   events: np.ndarray, failure: str = "") -> RunResult:
         """Fill in the paper's metrics (npl, rpl, pi) from the raw path lengths and the trace."""
         d0 = initial_error(problem)
         return cls(
             termination=termination, steps=steps, switches=switches, robot_path=robot_path,
             part_path=part_path, t_final=t_final, npl=part_path / d0, rpl=robot_path / d0,
             pi=assembly_error(Trace(trace[-1:]).parts[0], problem), pi_budget=pi_budget,
-            evaluations=evaluations, trace=trace, events=events,
+            evaluations=evaluations, trace=trace, events=events, failure=failure,
         )
 
     @property
@@ -234,7 +240,25 @@ class RunResult:
             "switch_budget": "stopped: the switch budget is spent",
             "step_budget": "stopped: the integration-step budget is spent",
         }[self.termination]
+        if self.failure:
+            what = f"{self.termination}: {self.failure}"
         return f"{what} after {self.switches} switches and {self.steps} steps (pi = {self.pi:.3g})"
+
+
+def failure_reason(termination: str, failure: str = "", infeasible_check: str = "") -> str:
+    """Why a run was not assembled, one string for every method (runs.parquet ``failure_reason``):
+    empty for an assembled run; else the method's own ``failure`` if it gave one; else
+    ``infeasible: <check>`` when the feasibility check proved the instance infeasible; else
+    from the termination (``budget: switches``, ``budget: steps``, ``stuck: fixed point``).
+    """
+    if termination == "assembled":
+        return ""
+    if failure:
+        return failure
+    if infeasible_check:
+        return f"infeasible: {infeasible_check}"
+    return {"switch_budget": "budget: switches", "step_budget": "budget: steps",
+            "fixed_point": "stuck: fixed point"}.get(termination, termination)
 
 
 def clearance(problem: Problem, robot: np.ndarray, parts: np.ndarray, mated: np.ndarray) -> np.ndarray:

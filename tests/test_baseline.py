@@ -45,9 +45,16 @@ def check_plan(p: Problem, res: RunResult, params: Params | None = None) -> None
     err = np.linalg.norm((tr[:, 6:-2].reshape(len(tr), n, 2) - p.goals).reshape(len(tr), -1), axis=1)
     assert np.allclose(tr[:, -2], err)  # potential = remaining assembly error |b - d|
     assert res.pi == pytest.approx(err[-1]) and res.evaluations >= 0
-    # events: start, three per move, then the end
+    # events: start, three per move, the survey of the parts left when stuck, then the end
     assert tuple(ev[0]) == (0, 0, K.MODE_NEXT, K.MODE_NEXT, -1, K.R_START, K.C_NONE)
-    assert len(ev) == 2 + 3 * res.switches
+    survey = ev[1 + 3 * res.switches: -1]
+    assert len(ev) == 2 + 3 * res.switches + len(survey)
+    if len(survey):
+        assert res.termination == "fixed_point" and res.failure.startswith("stuck: ")
+        assert np.all(survey[:, 2] == K.MODE_NEXT) and np.all(survey[:, 3] == K.MODE_NEXT)
+        assert set(survey[:, 5].astype(int)) <= {K.R_MATE_BLOCKED, K.R_MOVE_BLOCKED}
+        left = np.flatnonzero(np.any(res.final_parts != p.goals, axis=1))
+        assert sorted(survey[:, 4].astype(int)) == list(left)
     assert np.all(np.diff(ev[:, 0]) >= 0) and np.allclose(ev[:, 1], tr[ev[:, 0].astype(int), 1])
     for k in range(res.switches):
         sel, mated, moved = ev[1 + 3 * k: 4 + 3 * k]
@@ -69,9 +76,13 @@ def check_plan(p: Problem, res: RunResult, params: Params | None = None) -> None
         assert np.array_equal(tr[a: b + 1, 6:-2], np.broadcast_to(tr[a, 6:-2], (b - a + 1, 2 * n)))
     last = ev[-1]
     assert last[2] == K.MODE_NEXT and last[3] == K.MODE_DONE and int(last[0]) == len(tr) - 1
-    assert last[5] == (K.R_ASSEMBLED if res.success else K.R_FIXED_POINT)
+    ends = {"assembled": K.R_ASSEMBLED, "fixed_point": K.R_FIXED_POINT, "switch_budget": K.R_SWITCH_BUDGET,
+            "step_budget": K.R_STEP_BUDGET}
+    assert last[5] == ends[res.termination]
     if res.success:
-        assert np.array_equal(res.final_parts, p.goals) and res.pi == 0.0
+        assert np.array_equal(res.final_parts, p.goals) and res.pi == 0.0 and res.failure == ""
+    else:  # it says why: a proof, a budget, or the parts it could not move
+        assert res.failure.split(":")[0] in ("infeasible", "budget", "stuck"), res.failure
 
 
 def random_problems(seeds, n):
@@ -135,19 +146,47 @@ def test_a_corridor_too_narrow_to_pass_gives_up_safely():
     res = plan(p)
     check_plan(p, res)
     assert res.termination == "fixed_point" and res.pi > 0
+    # not proved infeasible (the parts can be mated and their goals have room), so it says
+    # it is stuck, and which parts it could not move, in the events and the runs table
+    assert res.failure.startswith("stuck: no part can move"), res.failure
+    spec = RunSpec("corridor", "built", "goal", 0, 0, p, Params())
+    row = tables.run_row(spec, res)
+    assert row["feasibility"] == "feasible-unknown" and row["failure_reason"] == res.failure
+    ev = tables.events_frame(spec, res)
+    survey = ev[(ev["from_mode"] == "next-part") & (ev["to_mode"] == "next-part")].iloc[1:]
+    assert sorted(survey["part"]) == [0, 1] and set(survey["reason"]) <= {"mate_blocked", "move_blocked"}
+    assert ev["reason"].iloc[-1] == "fixed_point" and ev["cause"].iloc[-1] == "critical_point"
 
 
 def test_time_limit_gives_up_honestly():
     p = random_problem(3, 6)
     res = plan(p, time_limit_s=0.0)
     check_plan(p, res)
-    assert res.termination == "fixed_point" and res.switches == 0
+    assert res.termination == "step_budget" and res.switches == 0
+    assert res.failure.startswith("budget: time")
+
+
+def test_an_instance_proved_infeasible_is_not_searched():
+    """Three goals in a row in a strip too narrow for the robot beside any of them (the
+    feasibility tests' strip): the check proves it, and the planner says so without searching."""
+    p = Problem(np.array([0.0, 46.0, 0.0, 12.0]), 3.0, np.array([26.0, 6.0]), np.array([5.0, 5.0, 5.0]),
+                np.array([[6.0, 6.0], [17.0, 6.0], [36.0, 6.0]]), np.array([[9.0, 6.0], [23.0, 6.0], [37.0, 6.0]]),
+                "strip")
+    res = plan(p)
+    check_plan(p, res)
+    assert res.termination == "fixed_point" and res.switches == 0 and res.evaluations == 0
+    assert res.failure.startswith("infeasible: goal-pocket"), res.failure
+    spec = RunSpec("pocket", "built", "goal", 0, 0, p, Params())
+    row = tables.run_row(spec, res)
+    assert row["feasibility"] == "infeasible" and row["failure_reason"] == res.failure
+    ev = tables.events_frame(spec, res)
+    assert ev["reason"].iloc[-1] == "fixed_point" and ev["cause"].iloc[-1] == "clearance"
 
 
 def test_deterministic():
     p = random_problem(11, 6)
     a, b = plan(p), plan(p)
-    assert np.array_equal(a.trace, b.trace) and np.array_equal(a.events, b.events)
+    assert np.array_equal(a.trace, b.trace) and np.array_equal(a.events, b.events) and a.failure == b.failure
 
 
 def test_segments_clear_is_exact_between_samples():

@@ -41,6 +41,7 @@ import numpy as np
 
 from pipeline.baseline.geometry import Body, point_segment_distance, polyline_length, wall_gaps
 from pipeline.baseline.grid import Grid, Search, Visible, shortcut
+from pipeline.model.feasibility import feasibility
 from pipeline.model.params import Params
 from pipeline.model.problem import Problem
 from pipeline.trajectory import REASONS, Cause, Mode, Reason, RunResult, Trace, clearance
@@ -54,6 +55,21 @@ BUFFER_ANGLES = 12  # contact directions searched for a buffer position
 
 class _OutOfTime(Exception):
     pass
+
+
+@dataclass(frozen=True)
+class _End:
+    """How a plan ended: the final event's reason and cause, the runs table's ``failure``
+    (empty when assembled) and, when stuck, one event per part left (part, reason, cause):
+    ``mate_blocked``/``clearance`` (the robot cannot reach a contact point),
+    ``move_blocked``/``contact`` (its goal is occupied), ``move_blocked``/``critical_point``
+    (no tow to its goal fits).
+    """
+
+    reason: int
+    cause: int = Cause.NONE
+    failure: str = ""
+    blocked: tuple[tuple[int, int, int], ...] = ()
 
 
 @dataclass
@@ -83,7 +99,7 @@ class Move:
 class _Planner:
     """The planner's state between moves: the grid, the contact directions, the deadline."""
 
-    def __init__(self, problem: Problem, params: Params, resolution: float, n_angles: int, deadline: float):
+    def __init__(self, problem: Problem, params: Params, resolution: float, n_angles: int, time_limit: float):
         self.pb = problem
         self.n = problem.n_parts
         self.R = np.asarray(problem.radii)
@@ -98,7 +114,8 @@ class _Planner:
         self.robot = Body([[0.0, 0.0]], [self.robot_radius])
         a = 2 * np.pi * np.arange(n_angles) / n_angles
         self.units = np.column_stack([np.cos(a), np.sin(a)])
-        self.deadline = deadline
+        self.time_limit = time_limit
+        self.deadline = time.perf_counter() + time_limit
         self.buffered = np.zeros(self.n, dtype=int)
 
     # ------------------------------------------------------------------ helpers
@@ -459,8 +476,28 @@ class _Planner:
 
     # ------------------------------------------------------------------ the loop
 
-    def solve(self) -> tuple[list[Move], int]:
-        """Plan until every part is at its goal, or give up; returns (moves, reason code)."""
+    def diagnose(self, P: np.ndarray, f: _Field) -> _End:
+        """Why no part left can move: each one unreachable, its goal occupied, or no tow fits."""
+        unreachable, occupied, no_tow = [], [], []
+        blocked = []
+        for j in self.remaining(P):
+            C, RC = self._others(P, j)
+            if not self._contacts(P, j, f, self.units, None):
+                unreachable.append(j)
+                blocked.append((j, Reason.MATE_BLOCKED, Cause.CLEARANCE))
+            elif Body([[0.0, 0.0]], [self.R[j]]).gap(self.G[j], C, RC, self.box) <= 0:
+                occupied.append(j)
+                blocked.append((j, Reason.MOVE_BLOCKED, Cause.CONTACT))
+            else:
+                no_tow.append(j)
+                blocked.append((j, Reason.MOVE_BLOCKED, Cause.CRITICAL))
+        what = [f"{name}: {', '.join(map(str, js))}" for name, js in
+                (("robot cannot reach", unreachable), ("goal occupied", occupied), ("no tow fits", no_tow)) if js]
+        return _End(Reason.FIXED_POINT, Cause.CRITICAL, "stuck: no part can move (" + "; ".join(what) + ")",
+                    tuple(blocked))
+
+    def solve(self) -> tuple[list[Move], _End]:
+        """Plan until every part is at its goal, or give up; returns (moves, how it ended)."""
         P = np.array(self.pb.starts, dtype=np.float64)
         r = np.array(self.pb.robot_start, dtype=np.float64)
         moves: list[Move] = []
@@ -470,9 +507,10 @@ class _Planner:
             while True:
                 rem = self.remaining(P)
                 if not rem:
-                    return moves, Reason.ASSEMBLED
+                    return moves, _End(Reason.ASSEMBLED)
                 if len(moves) >= budget:
-                    return moves, Reason.FIXED_POINT
+                    return moves, _End(Reason.SWITCH_BUDGET, Cause.NONE,
+                                       f"budget: moves ({budget} spent, parts {_listed(rem)} off goal)")
                 self._tick()
                 f = after if after is not None else self.robot_field(P, r)
                 after = None
@@ -486,7 +524,8 @@ class _Planner:
                 if step is None:
                     step = self.unblock(P, order, f) or self.unblock(P, order, f, depth=2)
                     if step is None:
-                        return moves, Reason.FIXED_POINT
+                        self.deadline = math.inf  # the survey is cheap and must finish
+                        return moves, self.diagnose(P, f)
                 for mv in step[: budget - len(moves)]:
                     if mv.buffer:
                         self.buffered[mv.part] += 1
@@ -495,7 +534,13 @@ class _Planner:
                     moves.append(mv)
                     after = mv.after
         except _OutOfTime:
-            return moves, Reason.FIXED_POINT
+            left = _listed(self.remaining(P))
+            why = f"budget: time ({self.time_limit:g} s spent, parts {left} off goal)"
+            return moves, _End(Reason.STEP_BUDGET, Cause.NONE, why)
+
+
+def _listed(parts: list[int]) -> str:
+    return ", ".join(map(str, parts))
 
 
 # ---------------------------------------------------------------------------- entry point
@@ -512,9 +557,14 @@ def plan(problem: Problem, params: Params | None = None, *, resolution: float = 
     or ends closer) and ``pi_budget_switches_per_part``.
     """
     p = params or Params()
-    planner = _Planner(problem, p, resolution, n_angles, time.perf_counter() + time_limit_s)
-    moves, reason = planner.solve()
-    return assemble_result(problem, p, moves, reason, planner.grid.evaluations)
+    verdict = feasibility(problem, p.goal_tol, p.mate_tol)
+    if verdict.infeasible:  # proved: no plan exists, do not search for one
+        end = _End(Reason.FIXED_POINT, Cause.CLEARANCE,
+                   f"infeasible: {verdict.check} (parts {_listed(list(verdict.parts))}): {verdict.detail}")
+        return assemble_result(problem, p, [], end, 0)
+    planner = _Planner(problem, p, resolution, n_angles, time_limit_s)
+    moves, end = planner.solve()
+    return assemble_result(problem, p, moves, end, planner.grid.evaluations)
 
 
 def _densify(poly: np.ndarray) -> np.ndarray:
@@ -529,8 +579,10 @@ def _densify(poly: np.ndarray) -> np.ndarray:
     return np.vstack(out) if out else np.empty((0, 2))
 
 
-def assemble_result(problem: Problem, params: Params, moves: list[Move], reason: int, evaluations: int) -> RunResult:
-    """Lay the moves out as trace rows and switch events, with the engine's codes and metrics."""
+def assemble_result(problem: Problem, params: Params, moves: list[Move], end: _End, evaluations: int) -> RunResult:
+    """Lay the moves out as trace rows and switch events, with the engine's codes and metrics;
+    a plan that did not assemble ends with its survey of the parts left (``_End.blocked``) and
+    a final event whose reason and cause say how it ended."""
     n = problem.n_parts
     P = np.array(problem.starts, dtype=np.float64)
     r = np.array(problem.robot_start, dtype=np.float64)
@@ -566,9 +618,13 @@ def assemble_result(problem: Problem, params: Params, moves: list[Move], reason:
         P[m] = mv.tow[-1]
         if k == budget:
             pi_budget = float(np.linalg.norm(P - G))
+    for m, why, cause in end.blocked:
+        events.append((rows - 1, Mode.NEXT, Mode.NEXT, m, why, cause))
     # the terminal state, once more, in mode done (the state is unchanged)
     add(robot[-1][-1:], parts[-1][-1:], Mode.DONE, -1)
-    events.append((rows - 1, Mode.NEXT, Mode.DONE, last, reason, Cause.NONE))
+    if end.blocked:
+        last = end.blocked[0][0]
+    events.append((rows - 1, Mode.NEXT, Mode.DONE, last, end.reason, end.cause))
 
     rob = np.vstack(robot)
     prt = np.concatenate(parts, axis=0)
@@ -586,7 +642,7 @@ def assemble_result(problem: Problem, params: Params, moves: list[Move], reason:
     pi = float(potential[-1])
     return RunResult.from_paths(
         problem,
-        termination=REASONS[reason],
+        termination=REASONS[end.reason],
         steps=rows - 1,
         switches=len(moves),
         robot_path=robot_path,
@@ -596,4 +652,5 @@ def assemble_result(problem: Problem, params: Params, moves: list[Move], reason:
         evaluations=int(evaluations),
         trace=trace,
         events=ev,
+        failure=end.failure,
     )

@@ -20,7 +20,7 @@ import pandas as pd
 from pipeline.model.feasibility import feasibility
 from pipeline.model.generator import goal_density, workspace_fill
 from pipeline.model.study import RunSpec
-from pipeline.trajectory import CAUSES, MODES, REASONS, RunResult, event_columns, state_columns
+from pipeline.trajectory import CAUSES, MODES, REASONS, RunResult, event_columns, failure_reason, state_columns
 
 MODE_TYPE = pd.CategoricalDtype(list(MODES))
 REASON_TYPE = pd.CategoricalDtype(list(REASONS))
@@ -69,6 +69,9 @@ def run_row(spec: RunSpec, res: RunResult) -> dict:
         "layout": spec.layout,
         "feasibility": verdict.verdict,
         "feasibility_check": verdict.check,
+        # why a run was not assembled ("" if it was): the method's own words, else the proof of
+        # infeasibility, else the termination ("failure" is taken: analysis derives it as 0/1)
+        "failure_reason": failure_reason(res.termination, res.failure, verdict.check if verdict.infeasible else ""),
     })
     return row
 
