@@ -38,10 +38,11 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.ndimage import label
 
 from pipeline.baseline.geometry import Body, point_segment_distance, polyline_length, wall_gaps
 from pipeline.baseline.grid import Grid, Search, Visible, shortcut
-from pipeline.model.feasibility import feasibility
+from pipeline.model.feasibility import contact_freedom, feasibility
 from pipeline.model.params import Params
 from pipeline.model.problem import Problem
 from pipeline.trajectory import REASONS, Cause, Mode, Reason, RunResult, Trace, clearance
@@ -51,6 +52,10 @@ MOVES_PER_PART = 4  # the move budget is MOVES_PER_PART * N
 BUFFERS_PER_PART = 2  # a part goes to a buffer at most this often
 BLOCKERS_PER_PART = 4  # blockers tried per stuck part
 BUFFER_ANGLES = 12  # contact directions searched for a buffer position
+FINE_RESOLUTION = 0.5  # grid spacing where it matters (narrow passages, tight goal pockets)
+GRID_NODES = 20_000  # the coarse grid's node count, at most (never coarser than needed for it)
+RELOCATE_SPOTS = 6  # buffer spots scored per part and strictness level when relocating
+RELOCATE_TRIES = 6  # best relocations tried for a placement right after
 
 
 class _OutOfTime(Exception):
@@ -99,7 +104,7 @@ class Move:
 class _Planner:
     """The planner's state between moves: the grid, the contact directions, the deadline."""
 
-    def __init__(self, problem: Problem, params: Params, resolution: float, n_angles: int, time_limit: float):
+    def __init__(self, problem: Problem, params: Params, resolution: float | None, n_angles: int, time_limit: float):
         self.pb = problem
         self.n = problem.n_parts
         self.R = np.asarray(problem.radii)
@@ -110,18 +115,26 @@ class _Planner:
         # gap as the smallest clearance of any planned motion
         self.gap = 0.5 * params.mate_tol
         self.eps = self.gap
-        self.grid = Grid(self.box, resolution)
+        # a coarse grid first in a large workspace (searches cost about the node count),
+        # the fine one as soon as the coarse one finds no placement
+        self.fine = FINE_RESOLUTION if resolution is None else resolution
+        area = float((self.box[1] - self.box[0]) * (self.box[3] - self.box[2]))
+        coarse = max(self.fine, math.sqrt(area / GRID_NODES)) if resolution is None else resolution
+        self.grid = Grid(self.box, coarse)
+        self.grids = [self.grid] if coarse == self.fine else [self.grid, Grid(self.box, self.fine)]
         self.robot = Body([[0.0, 0.0]], [self.robot_radius])
         a = 2 * np.pi * np.arange(n_angles) / n_angles
         self.units = np.column_stack([np.cos(a), np.sin(a)])
         self.time_limit = time_limit
-        self.deadline = time.perf_counter() + time_limit
+        self.deadline = time.process_time() + time_limit  # CPU time: the limit holds on a busy machine
         self.buffered = np.zeros(self.n, dtype=int)
+        self.strict = True  # refuse placements that wall a part in (see _escape)
+        self.peels: dict[bytes, bool] = {}  # placed parts -> whether the rest can still be peeled
 
     # ------------------------------------------------------------------ helpers
 
     def _tick(self) -> None:
-        if time.perf_counter() > self.deadline:
+        if time.process_time() > self.deadline:
             raise _OutOfTime
 
     def _others(self, P: np.ndarray, m: int) -> tuple[np.ndarray, np.ndarray]:
@@ -292,7 +305,26 @@ class _Planner:
         P2[m] = dest
         need = [i for i in self.remaining(P2) if i != m and self._reachable(f, i)]
         f2 = self.robot_field(P2, dest + o)
-        return f2 if all(self._reachable(f2, i) for i in need) else None
+        if not all(self._reachable(f2, i) for i in need):
+            return None
+        # nor wall a part still to be placed off its goal (its own disk, no robot: a cheap
+        # necessary condition, by connected components of its free grid nodes)
+        for i in self.remaining(P2) if self.strict else []:
+            if i != m and self._connected(P, i) and not self._connected(P2, i):
+                return None
+        return f2
+
+    def _connected(self, P: np.ndarray, i: int) -> bool:
+        """Whether part i's disk alone could still slide from where it is to its goal: some
+        free node near each in one 8-connected component of its free grid nodes."""
+        C, RC = self._others(P, i)
+        free = self.grid.free(Body([[0.0, 0.0]], [self.R[i]]), C, RC, self.eps).reshape(self.grid.ny, self.grid.nx)
+        labels, _ = label(free, structure=np.ones((3, 3), dtype=int))
+        lab = labels.ravel()
+        near = 3.0 * self.grid.res
+        a = lab[self.grid.near(P[i], near)]
+        b = lab[self.grid.near(self.G[i], near)]
+        return bool(np.intersect1d(a[a > 0], b[b > 0]).size)
 
     # ------------------------------------------------------------------ order
 
@@ -465,7 +497,7 @@ class _Planner:
                 P2 = P.copy()
                 P2[k] = bm.tow[-1]
                 f2 = self.robot_field(P2, bm.tow[-1] + bm.offset)
-                mv = self.plan_move(P2, j, f2)
+                mv = self.plan_move(P2, j, f2) if self._peel_ok(P2, j) else None
                 if mv is not None:
                     return [bm, mv]
                 if depth > 1:
@@ -474,7 +506,193 @@ class _Planner:
                         return [bm, *rest]
         return None
 
+    # ------------------------------------------------------------------ relocation
+
+    def _goal_free(self, P: np.ndarray, i: int) -> bool:
+        C, RC = self._others(P, i)
+        return Body([[0.0, 0.0]], [self.R[i]]).gap(self.G[i], C, RC, self.box) > 0
+
+    def _score(self, P: np.ndarray, f: _Field, rem: list[int]) -> tuple[int, int]:
+        """How close a state is to a placement: (parts the robot reaches whose goal is free,
+        parts it reaches plus parts whose goal is free), cheap proxies of what can move next."""
+        reach = [self._reachable(f, i) for i in rem]
+        free = [self._goal_free(P, i) for i in rem]
+        return sum(a and b for a, b in zip(reach, free)), sum(reach) + sum(free)
+
+    def _spread_spots(self, D: np.ndarray, mask: np.ndarray, k: int) -> list[int]:
+        """Up to RELOCATE_SPOTS candidate buffer nodes: the nearest acceptable one, then the
+        ones farthest from those already picked (farthest-point sampling), so that moves of
+        every length are tried."""
+        ok = np.flatnonzero(mask & np.isfinite(D))
+        if not ok.size:
+            return []
+        picked = [int(ok[np.argmin(D[ok])])]
+        pts = self.grid.nodes[ok]
+        near = np.linalg.norm(pts - self.grid.nodes[picked[0]], axis=1)
+        while len(picked) < RELOCATE_SPOTS:
+            i = int(np.argmax(near))
+            if near[i] < 2 * self.R[k]:
+                break
+            picked.append(int(ok[i]))
+            near = np.minimum(near, np.linalg.norm(pts - pts[i], axis=1))
+        return picked
+
+    def _off_goals(self, P: np.ndarray, k: int, rem: list[int]) -> list[np.ndarray]:
+        """Buffer centres for part k off the goals of the other parts still to be placed:
+        with room for the robot between (first), or just not overlapping them."""
+        c = self.grid.nodes
+        d = np.full(len(c), np.inf)
+        for i in rem:
+            if i != k:
+                d = np.minimum(d, np.linalg.norm(c - self.G[i], axis=1) - self.R[k] - self.R[i])
+        return [d > 2 * self.robot_radius, d > self.eps]
+
+    def relocate(self, P: np.ndarray, f: _Field, rem: list[int]) -> list[Move] | None:
+        """A buffer move of a part the robot reaches that opens the way: to a spot off the
+        remaining goals, chosen by the state it leaves (``_score``: parts reachable, goals
+        freed). The best few are tried for a placement right after; failing that, the best
+        buffer move alone if it improves the score (so the plan cannot cycle: every step
+        raises (parts placed, score) lexicographically), else None.
+        """
+        base = self._score(P, f, rem)
+        found = []  # (score, cost, k, spot, field)
+        for k in rem:
+            if self.buffered[k] >= BUFFERS_PER_PART or not self._reachable(f, k):
+                continue
+            fields = self._tow_fields(P, k, f)
+            if not fields:
+                continue
+            cost = np.array([tr + s.dist[: self.grid.n] for tr, _, _, s in fields])
+            which = np.argmin(cost, axis=0)
+            D = cost[which, np.arange(self.grid.n)]
+            spots: list[int] = []
+            for mask in self._off_goals(P, k, rem):
+                spots += [x for x in self._spread_spots(D, mask, k) if x not in spots]
+            for spot in spots:
+                self._tick()
+                tr, o, node, srch = fields[int(which[spot])]
+                P2 = P.copy()
+                P2[k] = self.grid.nodes[spot]
+                f2 = self.robot_field(P2, P2[k] + o)
+                found.append((self._score(P2, f2, rem), float(D[spot]), k, spot, int(which[spot]), f2))
+        found.sort(key=lambda x: (-x[0][0], -x[0][1], x[1]))
+        best: Move | None = None
+        for score, _, k, spot, w, f2 in found[:RELOCATE_TRIES]:
+            if score <= base:
+                break
+            travel, o, node, srch = self._tow_fields(P, k, f)[w]
+            C, RC = self._others(P, k)
+            pair = Body(np.vstack([(0.0, 0.0), o]), [self.R[k], self.robot_radius])
+            tow = shortcut(np.vstack([P[k], self.grid.path(srch, spot)]), self._clear_check(pair, C, RC))
+            travel_path = self._travel_path(f, P[k] + o, node)
+            if tow is None or travel_path is None:
+                continue
+            bm = Move(k, travel_path, tow, o, buffer=True, after=f2)
+            best = best or bm
+            P2 = P.copy()
+            P2[k] = tow[-1]
+            for m in self.order(P2, tow[-1] + o, rem):
+                if self._reachable(f2, m) and self._goal_free(P2, m) and self._peel_ok(P2, m):
+                    mv = self.plan_move(P2, m, f2)
+                    if mv is not None:
+                        return [bm, mv]
+        return [best] if best is not None else None
+
+    def regrasp(self, P: np.ndarray, f: _Field, order: list[int]) -> list[Move] | None:
+        """Two tows of one part, with a change of grasp between: when part j's goal is free and
+        the robot reaches j, but no single contact direction both fits the way and ends in
+        the goal pocket. The change happens at the grid node q that minimises the travel, the
+        tow there with grasp o1 (forward fields from where j is) and the tow on with a grasp
+        o2 that fits at the goal (fields searched back from the goal); the robot must be able
+        to walk around j from o1 to o2 at q.
+        """
+        n = self.grid.n
+        for j in order:
+            if self.buffered[j] >= BUFFERS_PER_PART or not self._reachable(f, j) or not self._goal_free(P, j):
+                continue
+            if not self._peel_ok(P, j):
+                continue
+            fwd = self._tow_fields(P, j, f)
+            if not fwd:
+                continue
+            C, RC = self._others(P, j)
+            offs = (self.robot_radius + self.R[j] + self.gap) * self.units
+            offs = offs[self.robot.gaps(self.G[j] + offs, C, RC, self.box) > self.eps]
+            if len(offs) > BUFFER_ANGLES:
+                offs = offs[np.linspace(0, len(offs) - 1, BUFFER_ANGLES).round().astype(int)]
+            found = []
+            for o2 in offs:
+                self._tick()
+                pair2 = Body(np.vstack([(0.0, 0.0), o2]), [self.R[j], self.robot_radius])
+                free2 = self.grid.free(pair2, C, RC, self.eps)
+                src = self.grid.connect(self.G[j], free2, self._clear_check(pair2, C, RC))
+                if not src[0].size:
+                    continue
+                back = self.grid.search(free2, src)
+                for k, (travel, _, _, s1) in enumerate(fwd):
+                    tot = travel + s1.dist[:n] + back.dist[:n]
+                    q = int(np.argmin(tot))
+                    if math.isfinite(tot[q]):
+                        found.append((float(tot[q]), q, k, o2, back))
+            found.sort(key=lambda x: x[0])
+            for _, q, k, o2, back in found[:RELOCATE_TRIES]:
+                self._tick()
+                _, o1, node, s1 = fwd[k]
+                pair1 = Body(np.vstack([(0.0, 0.0), o1]), [self.R[j], self.robot_radius])
+                pair2 = Body(np.vstack([(0.0, 0.0), o2]), [self.R[j], self.robot_radius])
+                qp = self.grid.nodes[q]
+                tow1 = shortcut(np.vstack([P[j], self.grid.path(s1, q)]), self._clear_check(pair1, C, RC))
+                travel1 = self._travel_path(f, P[j] + o1, node)
+                P2 = P.copy()
+                P2[j] = qp
+                f2 = self.robot_field(P2, qp + o1)
+                cost2, node2 = self._travel(f2, (qp + o2)[None])
+                if tow1 is None or travel1 is None or not math.isfinite(cost2[0]):
+                    continue
+                travel2 = self._travel_path(f2, qp + o2, int(node2[0]))
+                tow2 = shortcut(np.vstack([self.grid.path(back, q)[::-1], self.G[j]]), self._clear_check(pair2, C, RC))
+                after = self._escape(P2, j, self.G[j], o2, f2)
+                if travel2 is None or tow2 is None or after is None:
+                    continue
+                return [Move(j, travel1, tow1, o1, buffer=True), Move(j, travel2, tow2, o2, after=after)]
+        return None
+
+    def _peel_ok(self, P: np.ndarray, m: int) -> bool:
+        """Whether placing part m now leaves the parts still to be placed a way in: peeling
+        their goals (each needs a free contact direction among the goals still present and
+        the parts already placed) must take them all off. Placed parts are moved again only
+        to unblock, so a placement that fails this would most likely wall the rest in (exact
+        arcs, as the feasibility check's goal-pocket, with no tolerance slack)."""
+        placed = np.all(P == self.G, axis=1)
+        placed[m] = True
+        key = placed.tobytes()
+        if key not in self.peels:
+            present = np.ones(self.n, dtype=bool)
+            todo = np.flatnonzero(~placed).tolist()
+            while todo:  # taking parts off only frees the others: peel all that can go at once
+                off = [i for i in todo if contact_freedom(i, self.G, self.R, present, self.box, self.robot_radius,
+                                                          0.0, 0.0, self.gap) > 0.0]
+                if not off:
+                    break
+                present[off] = False
+                todo = [i for i in todo if i not in off]
+            self.peels[key] = not todo
+        return self.peels[key]
+
     # ------------------------------------------------------------------ the loop
+
+    def _place(self, P: np.ndarray, order: list[int], f: _Field) -> list[Move] | None:
+        """The first part in ``order`` that can go straight to its goal, as a one-move step:
+        first among placements that wall no other part in, then among any."""
+        for strict in (True, False):
+            self.strict = strict
+            for m in order:
+                mv = self.plan_move(P, m, f) if self._peel_ok(P, m) else None
+                if mv is not None:
+                    self.strict = True
+                    return [mv]
+        self.strict = True
+        return None
 
     def diagnose(self, P: np.ndarray, f: _Field) -> _End:
         """Why no part left can move: each one unreachable, its goal occupied, or no tow fits."""
@@ -496,13 +714,20 @@ class _Planner:
         return _End(Reason.FIXED_POINT, Cause.CRITICAL, "stuck: no part can move (" + "; ".join(what) + ")",
                     tuple(blocked))
 
+    @property
+    def evaluations(self) -> int:
+        """Grid nodes settled by every search, on both grids."""
+        return sum(g.evaluations for g in self.grids)
+
     def solve(self) -> tuple[list[Move], _End]:
         """Plan until every part is at its goal, or give up; returns (moves, how it ended)."""
         P = np.array(self.pb.starts, dtype=np.float64)
         r = np.array(self.pb.robot_start, dtype=np.float64)
         moves: list[Move] = []
         budget = MOVES_PER_PART * self.n
-        after: _Field | None = None
+        after: tuple[Grid, _Field] | None = None  # the robot's field after the last move
+        grids = self.grids
+        f = None
         try:
             while True:
                 rem = self.remaining(P)
@@ -512,27 +737,35 @@ class _Planner:
                     return moves, _End(Reason.SWITCH_BUDGET, Cause.NONE,
                                        f"budget: moves ({budget} spent, parts {_listed(rem)} off goal)")
                 self._tick()
-                f = after if after is not None else self.robot_field(P, r)
-                after = None
                 order = self.order(P, r, rem)
                 step = None
-                for m in order:
-                    mv = self.plan_move(P, m, f)
-                    if mv is not None:
-                        step = [mv]
+                # a placement on the coarse grid, then on the fine one; only then buffer moves
+                # (coarse, then fine): the fine grid is for narrow passages, it costs 4x
+                for phase in ("place", "unblock"):
+                    for g in grids:
+                        self.grid = g
+                        f = after[1] if after is not None and after[0] is g else self.robot_field(P, r)
+                        if phase == "place":
+                            step = self._place(P, order, f)
+                        else:
+                            step = (self.unblock(P, order, f) or self.regrasp(P, f, order)
+                                    or self.relocate(P, f, rem) or self.unblock(P, order, f, depth=2))
+                        if step is not None:
+                            break
+                    if step is not None:
                         break
+                after = None
                 if step is None:
-                    step = self.unblock(P, order, f) or self.unblock(P, order, f, depth=2)
-                    if step is None:
-                        self.deadline = math.inf  # the survey is cheap and must finish
-                        return moves, self.diagnose(P, f)
+                    self.deadline = math.inf  # the survey is cheap and must finish
+                    assert f is not None
+                    return moves, self.diagnose(P, f)
                 for mv in step[: budget - len(moves)]:
                     if mv.buffer:
                         self.buffered[mv.part] += 1
                     P[mv.part] = mv.tow[-1]
                     r = mv.tow[-1] + mv.offset
                     moves.append(mv)
-                    after = mv.after
+                    after = None if mv.after is None else (self.grid, mv.after)
         except _OutOfTime:
             left = _listed(self.remaining(P))
             why = f"budget: time ({self.time_limit:g} s spent, parts {left} off goal)"
@@ -546,15 +779,18 @@ def _listed(parts: list[int]) -> str:
 # ---------------------------------------------------------------------------- entry point
 
 
-def plan(problem: Problem, params: Params | None = None, *, resolution: float = 0.5, time_limit_s: float = 30.0,
+def plan(problem: Problem, params: Params | None = None, *, resolution: float | None = None, time_limit_s: float = 10.0,
          n_angles: int = 36) -> RunResult:
     """Plan the assembly of ``problem`` one part at a time; the result reads like a reactive run.
 
-    ``resolution`` is the grid spacing of the configuration-space searches, ``n_angles`` the
+    ``resolution`` is the grid spacing of the configuration-space searches (default: coarse
+    enough for at most GRID_NODES nodes, never finer than FINE_RESOLUTION, and
+    FINE_RESOLUTION from the first state where the coarse grid finds no placement), ``n_angles`` the
     number of contact directions tried per move (plus pushing and pulling along the
     straight line to the destination). ``params`` supplies ``mate_tol`` (the robot attaches
     at half of it, and every planned motion keeps at least that clearance unless it starts
-    or ends closer) and ``pi_budget_switches_per_part``.
+    or ends closer) and ``pi_budget_switches_per_part``. ``time_limit_s`` is CPU time (of
+    this process), so a run's budget does not depend on what else the machine is doing.
     """
     p = params or Params()
     verdict = feasibility(problem, p.goal_tol, p.mate_tol)
@@ -564,7 +800,7 @@ def plan(problem: Problem, params: Params | None = None, *, resolution: float = 
         return assemble_result(problem, p, [], end, 0)
     planner = _Planner(problem, p, resolution, n_angles, time_limit_s)
     moves, end = planner.solve()
-    return assemble_result(problem, p, moves, end, planner.grid.evaluations)
+    return assemble_result(problem, p, moves, end, planner.evaluations)
 
 
 def _densify(poly: np.ndarray) -> np.ndarray:
