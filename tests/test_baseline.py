@@ -209,3 +209,28 @@ def test_results_go_into_the_tables_like_reactive_runs():
     st = tables.states_frame(spec, res)
     assert st["mode"].iloc[0] == "next-part" and st["mode"].iloc[-1] == "done"
     assert set(st["mode"].unique()) == {"next-part", "mate-part", "move-part", "done"}
+
+
+HARD_SLICE = ("n08-d0.35-f0.100-compact-00", "n08-f0.100-scattered-01", "n12-d0.35-f0.044-compact-02",
+              "n08-f0.200-scattered-03")
+
+
+def test_plans_on_hard_instances_are_collision_free():
+    """A slice of the hard benchmark (issue 10): every logged step safe, every move a rigid
+    tow or a clear travel (check_plan); the fill <= 0.10 ones assemble."""
+    runs = {r.run_id: r for r in load_study("hard").runs}
+    for rid in HARD_SLICE:
+        spec = runs[rid]
+        res = plan(spec.problem, spec.params)
+        check_plan(spec.problem, res, spec.params)
+        if "f0.200" not in rid:
+            assert res.success, (rid, res.failure)
+
+
+def test_same_tables_twice_on_a_hard_instance():
+    spec = {r.run_id: r for r in load_study("hard").runs}["n08-f0.100-scattered-01"]
+    a, b = plan(spec.problem, spec.params), plan(spec.problem, spec.params)
+    ra, rb = tables.run_row(spec, a), tables.run_row(spec, b)
+    assert ra.keys() == rb.keys() and all(ra[k] == rb[k] or (ra[k] != ra[k] and rb[k] != rb[k]) for k in ra)
+    assert tables.events_frame(spec, a).equals(tables.events_frame(spec, b))
+    assert tables.states_frame(spec, a).equals(tables.states_frame(spec, b))

@@ -12,15 +12,32 @@ off). Parts are tried in topological order, cycles broken at the part with the f
 incoming edges; the first part with a plan moves. A plan is refused if it would shut the
 robot in (placing a part can close the pocket the robot stands in).
 
+Placements are guarded: one is refused if the goals still to be filled could then not be
+peeled (each needs a free contact direction among the goals present and the parts placed,
+the feasibility check's goal-pocket test), if it shuts the robot in (placing a part can close
+the pocket the robot stands in), and, as long as another placement exists, if it walls a
+part still to be placed off its own goal (its disk alone, by connected components).
+
 When no part can reach its goal, a part that blocks one of them (covers its goal, stands
 near it or on its corridor; or the part itself, to re-grasp it from an open spot when no
 contact direction fits both where it is and at its goal) is moved to a buffer position
 clear of the goals and corridors, but only if the blocked part then has a plan: the
-buffer move and the placement are made together (or, failing any such pair, two buffer
-moves and the placement), so every buffer move leads to a placement and the planner
-cannot oscillate. If nothing helps, or the move budget (``4 N``) or the time limit is
-spent, the planner gives up honestly: ``fixed_point``, the parts left where they are.
-Runs are deterministic unless the time limit cuts them short.
+buffer move and the placement are made together. Failing that: a re-grasp (the part towed
+to a node where the robot can walk round it to a grasp that fits at its goal, then home);
+a relocation of a part the robot reaches to a spot off the remaining goals, chosen by the
+state it leaves (parts reachable, goals freed: it must improve, so the plan cannot cycle);
+two buffer moves and the placement. Searches run on a coarse grid first (at most
+GRID_NODES nodes) and on the fine one only when the coarse one finds nothing.
+
+If nothing helps, or the move budget (``4 N``) or the time limit (CPU time) is spent, the
+planner gives up and says why (``RunResult.failure``, the runs table's ``failure_reason``):
+``stuck: no part can move (...)`` with, for each part left, whether the robot cannot reach
+it, its goal is occupied or no tow fits (one survey event per part, ``mate_blocked`` /
+``move_blocked``, before the final ``fixed_point`` / ``critical_point``); ``budget: moves``
+(``switch_budget``); ``budget: time`` (``step_budget``, the planner's compute budget). An
+instance the feasibility check proves infeasible is not searched: ``infeasible: <check>``
+(final event ``fixed_point`` / ``clearance``). Runs are deterministic unless the time limit
+cuts them short.
 
 The result is a :class:`~pipeline.trajectory.RunResult` like the reactive engine's,
 so tables, recordings and analysis treat both alike. Its trace samples every path at most
