@@ -70,7 +70,7 @@ BUFFERS_PER_PART = 2  # a part goes to a buffer at most this often
 BLOCKERS_PER_PART = 4  # blockers tried per stuck part
 BUFFER_ANGLES = 12  # contact directions searched for a buffer position
 FINE_RESOLUTION = 0.5  # grid spacing where it matters (narrow passages, tight goal pockets)
-GRID_NODES = 20_000  # the coarse grid's node count, at most (never coarser than needed for it)
+GRID_NODES = 26_000  # the coarse grid's node count, at most: the paper's 80 x 80 box stays on the fine 0.5 grid
 RELOCATE_SPOTS = 6  # buffer spots scored per part and strictness level when relocating
 RELOCATE_TRIES = 6  # best relocations tried for a placement right after
 
