@@ -86,3 +86,13 @@ def test_solvable_instances_are_never_called_infeasible(study):
     free starts (gap >= 1 to everything) and goals packed or scattered in open space."""
     for r in load_study(study).runs:
         assert feasibility(r.problem).verdict == UNKNOWN, r.run_id
+
+
+def test_fast_peel_leaves_what_the_widest_first_peel_leaves():
+    from pipeline.model.feasibility import goal_peel_left, goal_peel_order
+    from pipeline.model.study import load_study
+
+    for name in ("paper", "generated", "hard"):
+        for spec in load_study(name).runs[::7]:
+            _, left = goal_peel_order(spec.problem)
+            assert np.array_equal(goal_peel_left(spec.problem), left), spec.run_id

@@ -40,7 +40,7 @@ def test_every_policy_ran_every_instance_safely(hard_slice):
 
 def test_hard_notebook_computes_its_statements(hard_slice, monkeypatch, tmp_path):
     d, _ = hard_slice
-    monkeypatch.setenv("DISK_ASSEMBLY_STUDY_DIR", str(d))
+    monkeypatch.setenv("DISK_ASSEMBLY_STUDY_DIRS", str(d))
     monkeypatch.setenv("DISK_ASSEMBLY_FIGURES_DIR", str(tmp_path / "figs"))
     monkeypatch.setenv("DISK_ASSEMBLY_RESULTS_DIR", str(tmp_path / "results"))
     ns = runpy.run_path(str(ROOT / "analysis" / "hard.py"))

@@ -101,6 +101,22 @@ def _wrap(a: float) -> float:
 _SAMPLES = np.linspace(-math.pi, math.pi, 720, endpoint=False)
 
 
+def _covers_circle(arcs: list[tuple[float, float]]) -> bool:
+    """Whether a union of open arcs provably covers the whole circle (the exact test of
+    ``free_directions``, without its sampling)."""
+    if not arcs:
+        return False
+    if any(hw >= math.pi for _, hw in arcs):
+        return True
+    ctr = np.array([a for a, _ in arcs])
+    hw = np.array([w for _, w in arcs])
+    ends = np.concatenate([ctr - hw, ctr + hw])
+    inside = np.abs(((ends[:, None] - ctr[None, :]) + math.pi) % TWO_PI - math.pi) < hw[None, :] - 1e-9
+    m = len(arcs)
+    inside[np.arange(2 * m), np.r_[np.arange(m), np.arange(m)]] = False
+    return bool(inside.any(axis=1).all())
+
+
 def free_directions(arcs: list[tuple[float, float]]) -> float:
     """How much of the circle a union of open arcs (centre, half-width) leaves free, in
     radians (sampled on 720 directions); 0 only if the arcs provably cover the whole circle.
@@ -127,9 +143,8 @@ def free_directions(arcs: list[tuple[float, float]]) -> float:
     return free if free > 0.0 else 1e-300
 
 
-def contact_freedom(i: int, pos: np.ndarray, radii: np.ndarray, present: np.ndarray, box: np.ndarray,
-                    rho_r: float, part_slack: float, wall_slack: float, mate_tol: float) -> float:
-    """Largest free arc of contact directions of part i at pos[i] among the ``present`` parts."""
+def _contact_arcs(i: int, pos: np.ndarray, radii: np.ndarray, present: np.ndarray, box: np.ndarray,
+                  rho_r: float, part_slack: float, wall_slack: float, mate_tol: float) -> list[tuple[float, float]]:
     c0 = radii[i] + rho_r
     arcs = _wall_arcs(pos[i], c0, box, rho_r, wall_slack + mate_tol)
     for j in np.flatnonzero(present):
@@ -138,7 +153,34 @@ def contact_freedom(i: int, pos: np.ndarray, radii: np.ndarray, present: np.ndar
         arc = _disk_arc(pos[i], c0, pos[j], rho_r + radii[j] - part_slack - mate_tol)
         if arc is not None:
             arcs.append(arc)
-    return free_directions(arcs)
+    return arcs
+
+
+def contact_freedom(i: int, pos: np.ndarray, radii: np.ndarray, present: np.ndarray, box: np.ndarray,
+                    rho_r: float, part_slack: float, wall_slack: float, mate_tol: float) -> float:
+    """Largest free arc of contact directions of part i at pos[i] among the ``present`` parts."""
+    return free_directions(_contact_arcs(i, pos, radii, present, box, rho_r, part_slack, wall_slack, mate_tol))
+
+
+def has_contact(i: int, pos: np.ndarray, radii: np.ndarray, present: np.ndarray, box: np.ndarray,
+                rho_r: float, part_slack: float, wall_slack: float, mate_tol: float) -> bool:
+    """``contact_freedom(...) > 0``, decided exactly and without sampling the circle."""
+    return not _covers_circle(_contact_arcs(i, pos, radii, present, box, rho_r, part_slack, wall_slack, mate_tol))
+
+
+def goal_peel_left(problem, goal_tol: float = 0.05, mate_tol: float = 0.02) -> np.ndarray:
+    """The parts ``goal_peel_order`` leaves, found faster: removing a part only frees the others,
+    so peeling any free part each round reaches the same fixed set as peeling the widest."""
+    present = np.ones(problem.n_parts, dtype=bool)
+    changed = True
+    while changed and present.any():
+        changed = False
+        for i in np.flatnonzero(present).tolist():
+            if has_contact(i, problem.goals, problem.radii, present, problem.box, problem.robot_radius,
+                           2.0 * goal_tol + 1e-9, goal_tol + 1e-9, mate_tol):
+                present[i] = False
+                changed = True
+    return present
 
 
 def frozen_parts(problem, mate_tol: float = 0.02) -> np.ndarray:
@@ -149,8 +191,8 @@ def frozen_parts(problem, mate_tol: float = 0.02) -> np.ndarray:
     while changed:
         changed = False
         for i in np.flatnonzero(F).tolist():
-            if contact_freedom(i, problem.starts, problem.radii, F, problem.box, problem.robot_radius,
-                               1e-9, 1e-9, mate_tol) > 0.0:
+            if has_contact(i, problem.starts, problem.radii, F, problem.box, problem.robot_radius,
+                           1e-9, 1e-9, mate_tol):
                 F[i] = False
                 changed = True
     return F
@@ -190,7 +232,7 @@ def feasibility(problem, goal_tol: float = 0.05, mate_tol: float = 0.02) -> Verd
         if gap.size and gap.min() < -goal_tol:
             return Verdict(INFEASIBLE, "start-contact", (int(j),),
                            f"part {int(j)}'s goal is covered by a part that can never be moved")
-    _, left = goal_peel_order(problem, goal_tol, mate_tol)
+    left = goal_peel_left(problem, goal_tol, mate_tol)
     if (left & ~at_goal).any():
         parts = tuple(int(i) for i in np.flatnonzero(left))
         return Verdict(INFEASIBLE, "goal-pocket", parts,
