@@ -624,3 +624,13 @@ def test_several_runs_of_a_study_in_one_viewer(study, tmp_path):
 
     assert panel_state(viewers.layout_file(study, tmp_path)) == 3
     assert panel_state(rec / "a-00.rrd") == 2
+
+
+def test_viewers_module_does_not_import_rerun():
+    """simulate imports it before forking its workers; rerun's runtime in the parent made Ctrl-C
+    crash the parent (exit -11, tests/test_resume.py)."""
+    import sys
+
+    code = "import sys, pipeline.sinks.viewers; assert 'rerun' not in sys.modules, 'rerun imported'"
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr

@@ -1,5 +1,9 @@
 """Viewers: the Rerun viewer and web-viewer servers this project starts, and opening recordings.
 
+This module does not import rerun (nor modules that do) at the top: ``simulate`` imports it
+before its worker processes fork, and a parent holding rerun's runtime when it forks crashed
+on Ctrl-C (exit -11 instead of 130, tests/test_resume.py).
+
 The viewer is the `rerun` binary shipped in the rerun-sdk wheel. We start it ourselves,
 rather than with rr.spawn, so its server listens on the address we choose (the binary's
 default is 0.0.0.0, every interface).
@@ -21,8 +25,6 @@ from urllib.parse import quote
 
 from pipeline import io
 from pipeline.errors import InputError
-from pipeline.sinks.logstage import check_fresh, stale_recordings
-from pipeline.sinks.recording import APPLICATION_ID, blueprint
 
 
 def viewer_executable() -> str:
@@ -179,6 +181,8 @@ def resolve_recording(target: Path, run_id: str | None = None, *, fresh: bool = 
             raise InputError(f"{path}: missing; make it with `disk-assembly log {study_dir} --run {rid}`")
     check_recording(path)
     if fresh:
+        from pipeline.sinks.logstage import check_fresh  # not at the top: no rerun in a parent about to fork
+
         check_fresh(path)
     return path
 
@@ -252,6 +256,8 @@ def check_study_recordings(study_dir: Path) -> list[Path]:
     """A study's recordings, all matching its tables (else one line naming how to rebuild them)."""
     if not (study_dir / "runs.parquet").exists():
         raise InputError(f"{study_dir}: not a study directory (no runs.parquet; run `disk-assembly simulate` first)")
+    from pipeline.sinks.logstage import stale_recordings
+
     paths = sorted((study_dir / "recordings").glob("*.rrd"))
     if not paths:
         raise InputError(f"{study_dir}: no recordings (make them with `disk-assembly log {study_dir}`)")
@@ -340,6 +346,8 @@ def resolve_study_recordings(study_dir: Path, run_ids: list[str] | None = None,
         if not path.exists():
             raise InputError(f"{path}: missing; make it with `disk-assembly log {study_dir} --run {rid}`")
         paths.append(path)
+    from pipeline.sinks.logstage import stale_recordings
+
     stale = dict(stale_recordings(study_dir))
     for p in paths:
         if p.stem in stale:
@@ -352,6 +360,8 @@ def resolve_study_recordings(study_dir: Path, run_ids: list[str] | None = None,
 def layout_file(study_dir: Path, directory: Path) -> Path:
     """A layout (.rbl) for several of a study's runs in one viewer: the recordings' own layout with
     the recordings list shown; the viewer applies it to every recording of the application."""
+    from pipeline.sinks.recording import APPLICATION_ID, blueprint
+
     runs = io.read_table(study_dir / "runs.parquet")
     box = tuple(float(runs[k].iloc[0]) for k in ("ws_xmin", "ws_xmax", "ws_ymin", "ws_ymax"))
     path = directory / "layout.rbl"
