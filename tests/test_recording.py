@@ -379,7 +379,6 @@ def test_log_unknown_run(study):
 
 
 def test_view_bad_targets(study, tmp_path):
-    assert "one run at a time" in one_line_error(cli("view", study, "--screenshot", tmp_path / "x.png"))
     assert "--goal z" in one_line_error(cli("view", study, "--goal", "z"))
     assert "--run zz-99" in one_line_error(cli("view", study, "--run", "a-00", "--run", "zz-99"))
     assert "no such run" in one_line_error(cli("view", study / "zz-99"))

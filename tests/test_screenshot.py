@@ -48,3 +48,24 @@ def test_headless_screenshot_is_not_blank(xvfb, tmp_path):
     left = img[h // 10 : 9 * h // 10, : w // 2]
     green = (left[..., 1] > 150) & (left[..., 0] < 120) & (left[..., 2] < 140)
     assert green.sum() > 500, "no assembled (green) parts in the workspace view"
+
+
+def test_several_runs_screenshot_waits_for_loading_and_shows_the_list(tmp_path):
+    """`view STUDY_DIR --screenshot`: a headless viewer (software Vulkan, no X display) is shot once
+    it reports nothing left loading, with a run shown and the recordings list open."""
+    out = tmp_path / "smoke"
+    r = runner.invoke(app, ["simulate", "--study", "smoke", "--starts", "2", "--out", str(out), "-q"])
+    assert r.exit_code == 0, r.output
+    png = tmp_path / "shots" / "study.png"
+    r = runner.invoke(app, ["view", str(out), "--goal", "a", "--screenshot", str(png)])
+    if r.exit_code != 0 and "headless viewer did not start" in r.output and not os.environ.get("CI"):
+        pytest.skip("no software Vulkan (mesa-vulkan-drivers); CI runs this test")
+    assert r.exit_code == 0, r.output
+    assert [p.name for p in png.parent.iterdir()] == ["study.png"]
+    img = np.asarray(Image.open(png).convert("RGB"))
+    h, w, _ = img.shape
+    workspace = img[h // 10 : 9 * h // 10, w // 8 : w // 2]
+    green = (workspace[..., 1] > 150) & (workspace[..., 0] < 120) & (workspace[..., 2] < 140)
+    assert green.sum() > 500, "no assembled (green) parts: no run was shown"
+    panel = img[h // 20 : h // 2, : w // 10]  # the recordings list, top left
+    assert len(np.unique(panel.reshape(-1, 3), axis=0)) > 20, "the recordings list is not shown"

@@ -50,8 +50,6 @@ def view(
         paths = viewers.resolve_study_recordings(target, run_ids, goals)
     else:
         paths = [viewers.resolve_recording(target, run_ids[0] if run_ids else None)]
-    if shot is not None and len(paths) > 1:
-        raise InputError("--screenshot: one run at a time (choose it with --run)")
     path = paths[0]
     try:
         w, h = (int(v) for v in size.lower().split("x"))
@@ -62,7 +60,11 @@ def view(
     if shot is not None:
         if shot.suffix.lower() != ".png":
             raise InputError(f"--screenshot {shot}: expected a .png file name")
-        viewers.screenshot(path, shot, size=(w, h))
+        if len(paths) > 1:  # a headless viewer, shot once it has loaded them all (1920x1080)
+            with tempfile.TemporaryDirectory(prefix="disk-assembly-view-") as d:
+                viewers.screenshot_many(paths, viewers.layout_file(target, Path(d)), shot)
+        else:
+            viewers.screenshot(path, shot, size=(w, h))
         err.print(f"wrote {shot}", highlight=False)
         return
     exe = viewers.viewer_executable()

@@ -367,3 +367,49 @@ def layout_file(study_dir: Path, directory: Path) -> Path:
     path = directory / "layout.rbl"
     blueprint(box, recordings_list=True).save(APPLICATION_ID, str(path))  # type: ignore[arg-type]
     return path
+
+
+def screenshot_many(recordings: list[Path], layout: Path | None, png: Path, *, timeout: float = 180.0) -> None:
+    """Render several recordings, loaded in one headless viewer (software Vulkan, no X display),
+    to ``png``, once the viewer reports that nothing is loading any more (no fixed delay)."""
+    from rerun.experimental import ViewerClient
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    png.parent.mkdir(parents=True, exist_ok=True)
+    with io.atomic_path(png, suffix=".tmp.png") as tmp, tempfile.TemporaryDirectory(prefix="rerun-xdg-") as xdg:
+        # started here rather than by ViewerClient.spawn, which listens on every interface
+        cmd = [viewer_executable(), "--headless", "--hide-welcome-screen", "--bind", "127.0.0.1", "--port", str(port)]
+        proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                                env={**viewer_env(), "XDG_RUNTIME_DIR": xdg})
+        deadline = time.monotonic() + 30
+        while not _listening("127.0.0.1", port, timeout=0.2):
+            if proc.poll() is not None or time.monotonic() > deadline:
+                _stop(proc)
+                raise InputError("--screenshot: the headless viewer did not start (it needs Mesa's software Vulkan: "
+                                 "apt-get install mesa-vulkan-drivers)")
+            time.sleep(0.1)
+        vc = ViewerClient(f"rerun+http://127.0.0.1:{port}/proxy")
+        try:
+            if layout is not None:
+                vc.open(str(layout), navigate=False)
+            vc.open([str(p) for p in recordings])  # shows the last one
+            deadline = time.monotonic() + timeout
+            while True:
+                state = vc.get_state()
+                if not state.loading and len(state.recordings) >= len(recordings):
+                    break
+                if time.monotonic() > deadline:
+                    raise InputError(f"--screenshot: the viewer was still loading after {timeout:.0f} s")
+                time.sleep(0.2)
+            # the .rbl does not override a recording's own layout here: show the recordings list directly
+            bp = vc.get_blueprint(of="recording").blueprint
+            bp.setdefault("/blueprint_panel", {}).setdefault("PanelBlueprint", {})["state"] = "Expanded"
+            vc.set_blueprint(bp, of="recording")
+            time.sleep(0.5)  # one frame for the new layout
+            vc.save_screenshot(str(tmp))
+        finally:
+            _stop(proc)
+        if not tmp.exists() or tmp.stat().st_size == 0:
+            raise InputError("--screenshot: the viewer wrote no image")
