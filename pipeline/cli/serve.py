@@ -22,6 +22,9 @@ def serve(
     web_port: Annotated[int, typer.Option("--web-port", min=1, max=65535, help="HTTP port of --web.")] = 9090,
     open_viewer: Annotated[bool, typer.Option("--open", help="Open the native viewer on it (needs a display).")]
     = False,
+    shot: Annotated[Path | None, typer.Option(
+        "--screenshot", metavar="FILE.png", help="Render the study's table in a headless viewer to a PNG, then stop.")]
+    = None,
 ) -> None:
     """Serve a study's recordings with Rerun's catalog server, until Ctrl-C.
 
@@ -37,6 +40,11 @@ def serve(
         url = viewers.catalog_url(server, bind)
         name = viewers.dataset_name(study_dir)
         out.print(f"catalog: {url}  (dataset {name}: `rerun {url}`)", highlight=False, soft_wrap=True)
+        if shot is not None:
+            entry = f"{url}/entry/{server.client().get_dataset(name).id}"
+            viewers.headless_screenshot(lambda vc: vc.open(entry), shot, then=lambda vc: time.sleep(4))
+            err.print(f"wrote {shot}", highlight=False)
+            return
         if web:
             viewers.start_web_viewer_for(url, bind=bind, web_port=web_port)
             page = f"http://{viewers.connect_host(bind)}:{web_port}/?url={quote(url, safe='')}"

@@ -372,6 +372,24 @@ def layout_file(study_dir: Path, directory: Path) -> Path:
 def screenshot_many(recordings: list[Path], layout: Path | None, png: Path, *, timeout: float = 180.0) -> None:
     """Render several recordings, loaded in one headless viewer (software Vulkan, no X display),
     to ``png``, once the viewer reports that nothing is loading any more (no fixed delay)."""
+    def load(vc: Any) -> None:
+        if layout is not None:
+            vc.open(str(layout), navigate=False)
+        vc.open([str(p) for p in recordings])  # shows the last one
+
+    def show_list(vc: Any) -> None:
+        # the .rbl does not override a recording's own layout here: show the recordings list directly
+        bp = vc.get_blueprint(of="recording").blueprint
+        bp.setdefault("/blueprint_panel", {}).setdefault("PanelBlueprint", {})["state"] = "Expanded"
+        vc.set_blueprint(bp, of="recording")
+
+    headless_screenshot(load, png, expect=len(recordings), then=show_list, timeout=timeout)
+
+
+def headless_screenshot(load: Callable[[Any], None], png: Path, *, expect: int = 0,
+                        then: Callable[[Any], None] | None = None, timeout: float = 180.0) -> None:
+    """Start a headless viewer on 127.0.0.1, ``load(client)``, wait until it reports nothing loading
+    (and ``expect`` recordings), ``then(client)``, and save its screenshot to ``png`` (atomically)."""
     from rerun.experimental import ViewerClient
 
     with socket.socket() as s:
@@ -392,22 +410,18 @@ def screenshot_many(recordings: list[Path], layout: Path | None, png: Path, *, t
             time.sleep(0.1)
         vc = ViewerClient(f"rerun+http://127.0.0.1:{port}/proxy")
         try:
-            if layout is not None:
-                vc.open(str(layout), navigate=False)
-            vc.open([str(p) for p in recordings])  # shows the last one
+            load(vc)
             deadline = time.monotonic() + timeout
             while True:
                 state = vc.get_state()
-                if not state.loading and len(state.recordings) >= len(recordings):
+                if not state.loading and len(state.recordings) >= expect:
                     break
                 if time.monotonic() > deadline:
                     raise InputError(f"--screenshot: the viewer was still loading after {timeout:.0f} s")
                 time.sleep(0.2)
-            # the .rbl does not override a recording's own layout here: show the recordings list directly
-            bp = vc.get_blueprint(of="recording").blueprint
-            bp.setdefault("/blueprint_panel", {}).setdefault("PanelBlueprint", {})["state"] = "Expanded"
-            vc.set_blueprint(bp, of="recording")
-            time.sleep(0.5)  # one frame for the new layout
+            if then is not None:
+                then(vc)
+                time.sleep(0.5)  # a frame for the change
             vc.save_screenshot(str(tmp))
         finally:
             _stop(proc)
