@@ -104,3 +104,16 @@ def test_policies_notebook(sweeps, monkeypatch, tmp_path):
     report = (tmp_path / "results" / "policies.md").read_text()
     assert "| annealed" in report and ns["statements"]
     assert all(s in report for s in ns["statements"])
+
+
+def test_most_different_instances_for_compare():
+    import pandas as pd
+
+    from pipeline.analysis.instances import instance_of, most_different
+
+    runs = pd.DataFrame({"run_id": ["p0-a-00", "p1-a-00", "p0-a-01", "p1-a-01"],
+                         "policy": ["corrected", "annealed"] * 2, "switches": [30, 20, 40, 10]})
+    assert instance_of("p12-f-07") == "f-07" and instance_of("f-07") == "f-07"
+    top = most_different(runs)
+    assert top["instance"].tolist()[:2] == ["a-01", "a-00"] and top["spread"].tolist()[:2] == [30, 10]
+    assert most_different(runs.assign(policy="corrected")).empty

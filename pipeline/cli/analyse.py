@@ -63,6 +63,13 @@ def _print(result: Analysis) -> None:
     rises = [f"{m} (p={p:.2g})" for m, p, w in zip(t["metric"], t["p_value"], t["worsens"], strict=True) if w]
     out.print("rises with difficulty (one-sided, shared starts): " + (", ".join(rises) or "none"), highlight=False,
               soft_wrap=True)
+    from pipeline.analysis.instances import most_different
+
+    d = result.tables.directory
+    for _, m in most_different(result.tables.runs).iterrows():
+        out.print(f"policies differ most on {m['instance']} (switches {m['low']:g}-{m['high']:g}): replay them side "
+                  f"by side with `disk-assembly compare {d} --run {m['instance']} --by policy --out {m['instance']}.rrd`",
+                  highlight=False, soft_wrap=True)
     for _, f in result.failures.iterrows():
         out.print(f"not assembled: {f['run_id']} ({f['termination']}, {f['switches']} switches; off goal: "
                   f"{f['off_goal'] or '-'}; last: {f['last_block'] or '-'}); see it with "
