@@ -1,5 +1,9 @@
 """Viewers: the Rerun viewer and web-viewer servers this project starts, and opening recordings.
 
+This module does not import rerun (nor modules that do) at the top: ``simulate`` imports it
+before its worker processes fork, and a parent holding rerun's runtime when it forks crashed
+on Ctrl-C (exit -11 instead of 130, tests/test_resume.py).
+
 The viewer is the `rerun` binary shipped in the rerun-sdk wheel. We start it ourselves,
 rather than with rr.spawn, so its server listens on the address we choose (the binary's
 default is 0.0.0.0, every interface).
@@ -21,8 +25,6 @@ from urllib.parse import quote
 
 from pipeline import io
 from pipeline.errors import InputError
-from pipeline.sinks.logstage import check_fresh, stale_recordings
-from pipeline.sinks.recording import APPLICATION_ID, blueprint
 
 
 def viewer_executable() -> str:
@@ -224,6 +226,8 @@ def resolve_recording(target: Path, run_id: str | None = None, *, fresh: bool = 
             raise InputError(f"{path}: missing; make it with `disk-assembly log {study_dir} --run {rid}`")
     check_recording(path)
     if fresh:
+        from pipeline.sinks.logstage import check_fresh  # not at the top: no rerun in a parent about to fork
+
         check_fresh(path)
     return path
 
@@ -297,6 +301,8 @@ def check_study_recordings(study_dir: Path) -> list[Path]:
     """A study's recordings, all matching its tables (else one line naming how to rebuild them)."""
     if not (study_dir / "runs.parquet").exists():
         raise InputError(f"{study_dir}: not a study directory (no runs.parquet; run `disk-assembly simulate` first)")
+    from pipeline.sinks.logstage import stale_recordings
+
     paths = sorted((study_dir / "recordings").glob("*.rrd"))
     if not paths:
         raise InputError(f"{study_dir}: no recordings (make them with `disk-assembly log {study_dir}`)")
@@ -387,6 +393,8 @@ def resolve_study_recordings(study_dir: Path, run_ids: list[str] | None = None,
         if not path.exists():
             raise InputError(f"{path}: missing; make it with `disk-assembly log {study_dir} --run {rid}`")
         paths.append(path)
+    from pipeline.sinks.logstage import stale_recordings
+
     stale = dict(stale_recordings(study_dir))
     for p in paths:
         if p.stem in stale:
@@ -399,8 +407,70 @@ def resolve_study_recordings(study_dir: Path, run_ids: list[str] | None = None,
 def layout_file(study_dir: Path, directory: Path) -> Path:
     """A layout (.rbl) for several of a study's runs in one viewer: the recordings' own layout with
     the recordings list shown; the viewer applies it to every recording of the application."""
+    from pipeline.sinks.recording import APPLICATION_ID, blueprint
+
     runs = io.read_table(study_dir / "runs.parquet")
     box = tuple(float(runs[k].iloc[0]) for k in ("ws_xmin", "ws_xmax", "ws_ymin", "ws_ymax"))
     path = directory / "layout.rbl"
     blueprint(box, recordings_list=True).save(APPLICATION_ID, str(path))  # type: ignore[arg-type]
     return path
+
+
+def screenshot_many(recordings: list[Path], layout: Path | None, png: Path, *, timeout: float = 180.0) -> None:
+    """Render several recordings, loaded in one headless viewer (software Vulkan, no X display),
+    to ``png``, once the viewer reports that nothing is loading any more (no fixed delay)."""
+    def load(vc: Any) -> None:
+        if layout is not None:
+            vc.open(str(layout), navigate=False)
+        vc.open([str(p) for p in recordings])  # shows the last one
+
+    def show_list(vc: Any) -> None:
+        # the .rbl does not override a recording's own layout here: show the recordings list directly
+        bp = vc.get_blueprint(of="recording").blueprint
+        bp.setdefault("/blueprint_panel", {}).setdefault("PanelBlueprint", {})["state"] = "Expanded"
+        vc.set_blueprint(bp, of="recording")
+
+    headless_screenshot(load, png, expect=len(recordings), then=show_list, timeout=timeout)
+
+
+def headless_screenshot(load: Callable[[Any], None], png: Path, *, expect: int = 0,
+                        then: Callable[[Any], None] | None = None, timeout: float = 180.0) -> None:
+    """Start a headless viewer on 127.0.0.1, ``load(client)``, wait until it reports nothing loading
+    (and ``expect`` recordings), ``then(client)``, and save its screenshot to ``png`` (atomically)."""
+    from rerun.experimental import ViewerClient
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    png.parent.mkdir(parents=True, exist_ok=True)
+    with io.atomic_path(png, suffix=".tmp.png") as tmp, tempfile.TemporaryDirectory(prefix="rerun-xdg-") as xdg:
+        # started here rather than by ViewerClient.spawn, which listens on every interface
+        cmd = [viewer_executable(), "--headless", "--hide-welcome-screen", "--bind", "127.0.0.1", "--port", str(port)]
+        proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                                env={**viewer_env(), "XDG_RUNTIME_DIR": xdg})
+        deadline = time.monotonic() + 30
+        while not _listening("127.0.0.1", port, timeout=0.2):
+            if proc.poll() is not None or time.monotonic() > deadline:
+                _stop(proc)
+                raise InputError("--screenshot: the headless viewer did not start (it needs Mesa's software Vulkan: "
+                                 "apt-get install mesa-vulkan-drivers)")
+            time.sleep(0.1)
+        vc = ViewerClient(f"rerun+http://127.0.0.1:{port}/proxy")
+        try:
+            load(vc)
+            deadline = time.monotonic() + timeout
+            while True:
+                state = vc.get_state()
+                if not state.loading and len(state.recordings) >= expect:
+                    break
+                if time.monotonic() > deadline:
+                    raise InputError(f"--screenshot: the viewer was still loading after {timeout:.0f} s")
+                time.sleep(0.2)
+            if then is not None:
+                then(vc)
+                time.sleep(0.5)  # a frame for the change
+            vc.save_screenshot(str(tmp))
+        finally:
+            _stop(proc)
+        if not tmp.exists() or tmp.stat().st_size == 0:
+            raise InputError("--screenshot: the viewer wrote no image")
