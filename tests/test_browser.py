@@ -8,9 +8,11 @@ chromium/chromedriver/selenium; on CI (the CI variable set) it fails instead.
 
 from __future__ import annotations
 
+import contextlib
 import io
 import os
 import shutil
+import signal
 import subprocess
 import sys
 import time
@@ -74,8 +76,18 @@ def green_parts(img) -> int:
 
 
 def start(*args):
-    return subprocess.Popen([sys.executable, "-m", "pipeline", *map(str, args)], stdout=subprocess.PIPE,
-                            stderr=subprocess.STDOUT, text=True)
+    return subprocess.Popen([sys.executable, "-m", "pipeline", *map(str, args)], stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL, start_new_session=True)
+
+
+def stop(proc):
+    """Ctrl-C, as a user would: the command stops the viewer it started; then the whole group."""
+    proc.send_signal(signal.SIGINT)
+    try:
+        proc.wait(timeout=30)
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, signal.SIGKILL)
 
 
 def test_view_web_renders_in_chromium(browser, study):
@@ -86,8 +98,7 @@ def test_view_web_renders_in_chromium(browser, study):
         browser.get(f"http://127.0.0.1:{web}/?url=rerun%2Bhttp%3A%2F%2F127.0.0.1%3A{port}%2Fproxy")
         img = shot_until(browser, lambda im: green_parts(im) > 500)
     finally:
-        proc.terminate()
-        proc.wait(timeout=30)
+        stop(proc)
     assert len(np.unique(img.reshape(-1, 3), axis=0)) > 200, "the page is (nearly) one colour"
     assert green_parts(img) > 500, "no assembled (green) parts in the workspace view"
 
@@ -100,6 +111,5 @@ def test_serve_web_renders_in_chromium(browser, study):
         browser.get(f"http://127.0.0.1:{web}/?url=rerun%2Bhttp%3A%2F%2F127.0.0.1%3A{port}")
         img = shot_until(browser, lambda im: len(np.unique(im.reshape(-1, 3), axis=0)) > 200, timeout=120)
     finally:
-        proc.terminate()
-        proc.wait(timeout=30)
+        stop(proc)
     assert len(np.unique(img.reshape(-1, 3), axis=0)) > 200, "the page is (nearly) one colour"

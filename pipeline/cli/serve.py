@@ -36,7 +36,7 @@ def serve(
     from pipeline.sinks import viewers
 
     server = viewers.catalog_server(study_dir, bind=bind, port=port)
-    with server:
+    try:
         url = viewers.catalog_url(server, bind)
         name = viewers.dataset_name(study_dir)
         out.print(f"catalog: {url}  (dataset {name}: `rerun {url}`)", highlight=False, soft_wrap=True)
@@ -45,8 +45,9 @@ def serve(
             viewers.headless_screenshot(lambda vc: vc.open(entry), shot, then=lambda vc: time.sleep(4))
             err.print(f"wrote {shot}", highlight=False)
             return
+        web_proc = None
         if web:
-            viewers.start_web_viewer_for(url, bind=bind, web_port=web_port)
+            web_proc = viewers.start_web_viewer_for(url, bind=bind, web_port=web_port)
             page = f"http://{viewers.connect_host(bind)}:{web_port}/?url={quote(url, safe='')}"
             out.print(f"web viewer: {page}", highlight=False, soft_wrap=True)
         if open_viewer:
@@ -56,4 +57,7 @@ def serve(
             while True:
                 time.sleep(3600)
         except KeyboardInterrupt:
-            pass
+            if web_proc is not None:
+                viewers.stop_process(web_proc)
+    finally:
+        viewers.shutdown_server(server)

@@ -427,3 +427,22 @@ def headless_screenshot(load: Callable[[Any], None], png: Path, *, expect: int =
             _stop(proc)
         if not tmp.exists() or tmp.stat().st_size == 0:
             raise InputError("--screenshot: the viewer wrote no image")
+
+
+def stop_process(proc: subprocess.Popen[bytes]) -> None:
+    _stop(proc)
+
+
+def shutdown_server(server: Any, timeout: float = 5.0) -> None:
+    """Stop a catalog server; its shutdown waits for connected viewers (a browser keeps its stream
+    open), so after ``timeout`` this process exits without waiting for them."""
+    import sys
+    import threading
+
+    done = threading.Thread(target=server.shutdown, daemon=True)
+    done.start()
+    done.join(timeout)
+    if done.is_alive():
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(0)
