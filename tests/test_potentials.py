@@ -128,3 +128,35 @@ def test_clearance_matches_geometry():
             for i in range(len(rad)) for j in range(i + 1, len(rad))]
     walls = [min(x - BOX[0], BOX[1] - x, y - BOX[2], BOX[3] - y) - q for (x, y), q in zip(bodies, rad)]
     assert c == pytest.approx(min(gaps + walls), abs=1e-12)
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_point_potential_value_and_gradient(seed):
+    """Goto (the robot driven to a point): k log|r - q|^2 - sum log c_i + walls, against its
+    definition and finite differences."""
+    p = random_problem(seed)
+    r = robot_pose(p, seed)
+    q = robot_pose(p, seed + 100)
+    k = 3.0
+    grad = np.zeros(3)
+    F = K.point_potential(r[0], r[1], q[0], q[1], p.starts, p.radii, p.robot_radius, k, BOX, grad)
+    c = np.hypot(*(p.starts - r).T) ** 2 - (p.radii + p.robot_radius) ** 2
+    walls = [r[0] - BOX[0] - p.robot_radius, BOX[1] - r[0] - p.robot_radius,
+             r[1] - BOX[2] - p.robot_radius, BOX[3] - r[1] - p.robot_radius]
+    expect = k * math.log(float((r - q) @ (r - q))) - np.log(c).sum() - np.log(walls).sum()
+    assert F == pytest.approx(expect, abs=1e-9)
+    eps = 1e-6
+    g2 = np.zeros(3)
+    for j in range(2):
+        rp, rm = r.copy(), r.copy()
+        rp[j] += eps
+        rm[j] -= eps
+        fp = K.point_potential(rp[0], rp[1], q[0], q[1], p.starts, p.radii, p.robot_radius, k, BOX, g2)
+        fm = K.point_potential(rm[0], rm[1], q[0], q[1], p.starts, p.radii, p.robot_radius, k, BOX, g2)
+        assert grad[j] == pytest.approx((fp - fm) / (2 * eps), rel=1e-5, abs=1e-6)
+    g3 = np.zeros(3)
+    assert K.point_potential(r[0], r[1], q[0], q[1], p.starts, p.radii, p.robot_radius, k, BOX, g3, False) == 0.0
+    np.testing.assert_array_equal(g3[:2], grad[:2])
+    inside = p.starts[0]
+    assert K.point_potential(inside[0], inside[1], q[0], q[1], p.starts, p.radii, p.robot_radius, k, BOX, g3) \
+        == math.inf

@@ -24,6 +24,12 @@ MODE_NEXT = 0
 MODE_MATE = 1
 MODE_MOVE = 2
 MODE_DONE = 3
+# Not an automaton mode: the robot alone driven to a point (the sequenced executive's waypoints);
+# its rows are logged as mate-part (the robot moves, no part in tow).
+MODE_GOTO = 4
+# Not an automaton mode: move-part toward a waypoint G[m] that ends on arrival within k2 of it;
+# logged as move-part.
+MODE_TOW = 5
 
 # Why a transition fired (events table `reason`).
 R_START = 0  # the run begins in next-part
@@ -308,6 +314,50 @@ def move_potential(
     return F
 
 
+@njit(cache=True)
+def point_potential(
+    rx: float,
+    ry: float,
+    qx: float,
+    qy: float,
+    P: np.ndarray,
+    R: np.ndarray,
+    rho_r: float,
+    k: float,
+    box: np.ndarray,
+    grad: np.ndarray,
+    value: bool = True,
+) -> float:
+    """Drive the robot to a point q: log phi_q(r) = k log |r - q|^2 - sum_i log c_i + wall barrier,
+    c_i = |r - b_i|^2 - rho_ri^2 (every part an obstacle, none mated).
+
+    The mate-part function with the part's clearance replaced by the squared distance to q: a
+    navigation function with a point goal (Rimon-Koditschek), used for waypoints of the robot.
+    Writes the gradient w.r.t. r into ``grad``; returns inf where infeasible.
+    """
+    dx = rx - qx
+    dy = ry - qy
+    d2 = max(dx * dx + dy * dy, 1e-300)
+    grad[0] = 2.0 * k * dx / d2
+    grad[1] = 2.0 * k * dy / d2
+    F = k * math.log(d2) if value else 0.0
+    for i in range(P.shape[0]):
+        ux = rx - P[i, 0]
+        uy = ry - P[i, 1]
+        rho = rho_r + R[i]
+        c = ux * ux + uy * uy - rho * rho
+        if c <= 0.0:
+            return INF
+        if value:
+            F -= math.log(c)
+        grad[0] -= 2.0 * ux / c
+        grad[1] -= 2.0 * uy / c
+    wv, wx, wy = wall_barrier(rx, ry, rho_r, box, value)
+    grad[0] += wx
+    grad[1] += wy
+    return F + wv
+
+
 # --------------------------------------------------------------------------------------
 # Geometry
 # --------------------------------------------------------------------------------------
@@ -425,11 +475,13 @@ def _log_event(buf, n, step, t, frm, to, part, reason, cause):
 def _potential(mode, x, cg, m, P, G, R, rho_r, k2, k3, box, variant, grad, value):
     if mode == MODE_MATE:
         F = mate_potential(x[0], x[1], m, P, R, rho_r, k2, box, grad, value)
+    elif mode == MODE_GOTO:
+        F = point_potential(x[0], x[1], G[0, 0], G[0, 1], P, R, rho_r, k2, box, grad, value)
     else:
         F = move_potential(x[0], x[1], x[2], cg, m, P, G, R, rho_r, k3, box, variant == VARIANT_PRINTED,
                            grad, value)
     if variant == VARIANT_BOUNDED and value and math.isfinite(F):
-        return _bounded_log(F, k2 if mode == MODE_MATE else k3)
+        return _bounded_log(F, k3 if mode == MODE_MOVE else k2)
     return F
 
 
@@ -463,9 +515,9 @@ def _direction(mode, x, cg, m, P, G, R, rho_r, k2, k3, box, variant, grad, d):
     bounded = variant == VARIANT_BOUNDED
     F = _potential(mode, x, cg, m, P, G, R, rho_r, k2, k3, box, VARIANT_CORRECTED if bounded else variant,
                    grad, bounded)
-    nd = 2 if mode == MODE_MATE else 3
+    nd = 3 if mode == MODE_MOVE else 2
     if bounded and math.isfinite(F):
-        sc = _bounded_scale(F, k2 if mode == MODE_MATE else k3)
+        sc = _bounded_scale(F, k3 if mode == MODE_MOVE else k2)
         for k in range(nd):
             grad[k] *= sc
     nrm = 0.0
@@ -485,7 +537,12 @@ def _direction(mode, x, cg, m, P, G, R, rho_r, k2, k3, box, variant, grad, d):
 def _segment(mode, m, r, P, G, R, rho_r, box, s, k2, k3, cg, th0, step0, t0, trace, nt, stats):
     """Integrate the normalised gradient flow x' = -grad F / |grad F| of one controller.
 
-    Mate-part: x = r. Move-part: x = (r, theta), the metric (r, c_g theta). An embedded
+    Mate-part: x = r. Move-part: x = (r, theta), the metric (r, c_g theta). Goto
+    (``MODE_GOTO``, the sequenced executive's waypoints): x = r descends
+    :func:`point_potential` toward the point G[0] with exponent k2 and arrives (cause
+    C_CONTACT) within ``cg`` of it; m is -1 and its rows are logged as mate-part. Tow
+    (``MODE_TOW``): move-part that arrives (cause C_CONTACT) when part m is within ``k2`` of
+    G[m] (move-part has no k2), logged as move-part. An embedded
     Euler/Heun pair controls the step: the local error is estimated as
     h/2 |d(x + h d(x)) - d(x)| and kept below ``atol``, and the turn of the direction over
     the step below ``dtol``. The Heun point is kept (local extrapolation): averaging the
@@ -513,6 +570,11 @@ def _segment(mode, m, r, P, G, R, rho_r, box, s, k2, k3, cg, th0, step0, t0, tra
     log_arc = s.log_arc
     log_rel = s.log_rel
     log_all = s.log_all
+    lmode = MODE_MATE if mode == MODE_GOTO else MODE_MOVE if mode == MODE_TOW else mode  # as logged
+    tow = mode == MODE_TOW
+    arrive = k2 if tow else 0.0
+    if tow:
+        mode = MODE_MOVE
     x = np.empty(3)
     x[0] = r[0]
     x[1] = r[1]
@@ -545,7 +607,17 @@ def _segment(mode, m, r, P, G, R, rho_r, box, s, k2, k3, cg, th0, step0, t0, tra
                 break
             cl = disk_clearance(x[0], x[1], rho_r, P, R, -1, -1, box)
             hb = 0.5 * cl
+        elif mode == MODE_GOTO:
+            # arrival: within cg (the arrival radius) of the point G[0]
+            if math.sqrt((x[0] - G[0, 0]) ** 2 + (x[1] - G[0, 1]) ** 2) < cg:
+                cause = C_CONTACT
+                break
+            cl = disk_clearance(x[0], x[1], rho_r, P, R, -1, -1, box)
+            hb = 0.5 * cl
         else:
+            if tow and math.sqrt((P[m, 0] - G[m, 0]) ** 2 + (P[m, 1] - G[m, 1]) ** 2) < arrive:
+                cause = C_CONTACT
+                break
             clr = disk_clearance(x[0], x[1], rho_r, P, R, m, -1, box)
             clb = disk_clearance(P[m, 0], P[m, 1], R[m], P, R, m, -1, box)
             hb = 0.5 * min(clr, clb / sq2)
@@ -647,7 +719,7 @@ def _segment(mode, m, r, P, G, R, rho_r, box, s, k2, k3, cg, th0, step0, t0, tra
         ):
             cl = min_clearance(x[0], x[1], rho_r, P, R, m if mode == MODE_MOVE else -1, box)
             F = _potential(mode, x, cg, m, P, G, R, rho_r, k2, k3, box, variant, grad, True)
-            trace, nt = _log_state(trace, nt, step, t, mode, m, x[0], x[1], P, F, cl)
+            trace, nt = _log_state(trace, nt, step, t, lmode, m, x[0], x[1], P, F, cl)
             lr[0] = x[0]
             lr[1] = x[1]
             lb[0] = P[m, 0]
@@ -662,7 +734,7 @@ def _segment(mode, m, r, P, G, R, rho_r, box, s, k2, k3, cg, th0, step0, t0, tra
     if nt == 0 or trace[nt - 1, 0] != step:
         cl = min_clearance(x[0], x[1], rho_r, P, R, m if mode == MODE_MOVE else -1, box)
         F = _potential(mode, x, cg, m, P, G, R, rho_r, k2, k3, box, variant, grad, True)
-        trace, nt = _log_state(trace, nt, step, t, mode, m, x[0], x[1], P, F, cl)
+        trace, nt = _log_state(trace, nt, step, t, lmode, m, x[0], x[1], P, F, cl)
     stats[2] = step
     stats[3] = t
     stats[4] = x[2]

@@ -31,6 +31,7 @@ import numpy as np
 from scipy import ndimage
 
 from pipeline.engine import kernels as K
+from pipeline.engine.routes import Grid, shortcut, shortest_path
 from pipeline.engine.simulate import settings, summary_result
 from pipeline.model.feasibility import contact_freedom, goal_peel_order
 from pipeline.model.params import Params
@@ -281,7 +282,7 @@ class _Run:
 def run_sequenced(problem, p):
     """Run one assembly with the sequenced executive; returns (trace, events, summary) like
     :func:`pipeline.engine.kernels.run_automaton`."""
-    run = _Run(problem, p)
+    run = _RoutedRun(problem, p) if p.seq_route else _Run(problem, p)
     n = run.n
     P, G, R, rho_r = run.P, run.G, run.R, run.rho_r
     order = connected_peel_order(problem, p.goal_tol, p.mate_tol)
@@ -355,3 +356,157 @@ def run_sequenced(problem, p):
 def sequenced(problem: Problem, params: Params) -> RunResult:
     """The ``sequenced`` method (:mod:`pipeline.solve`): run_sequenced read as a RunResult."""
     return summary_result(problem, *run_sequenced(problem, params))
+
+
+class _RoutedRun(_Run):
+    """The sequenced run with routed motions (``seq_route``): the robot reaches the part
+    through waypoints of a roadmap of its free space (each a goto segment: a navigation
+    function with a point goal), mates on the side opposite the tow's first leg, and tows the
+    part through waypoints of a roadmap of the part's free space (each a move-part segment
+    toward the waypoint); a part bound for its goal is towed first to a staging point outside
+    its goal pocket and pushed in from there, so that the robot ends on the outer side."""
+
+    def __init__(self, problem, p) -> None:
+        super().__init__(problem, p)
+        side = float(max(self.box[1] - self.box[0], self.box[3] - self.box[2]))
+        self.grid = Grid(self.box, max(0.5, side / 160.0))
+
+    # -- the robot alone -------------------------------------------------------------
+    def _robot_gap(self, q: np.ndarray) -> float:
+        return K.disk_clearance(float(q[0]), float(q[1]), self.rho_r, self.P, self.R, -1, -1, self.box)
+
+    def goto(self, target: np.ndarray) -> bool:
+        """Drive the robot to ``target`` through the roadmap's waypoints (goto segments)."""
+        g = self.grid
+        clear = g.clearance(self.P, self.R, [], self.rho_r)
+        free = clear >= 0.3
+        a = g.nearest_free(self.r, free, 3.0)
+        b = g.nearest_free(target, free, 1.5)
+        if a is None or b is None:
+            return False
+        path = shortest_path(g, free, 1.0 + np.clip(2.0 - clear, 0.0, None), a, b)
+        if path is None:
+            return False
+        wps = shortcut(g, free, path, 15.0)[1:] + [target]
+        for k, w in enumerate(wps):
+            last = k == len(wps) - 1
+            cause = self.segment(K.MODE_GOTO, -1, np.ascontiguousarray(w.reshape(1, 2)), self.p.k_goto,
+                                 self.p.k3, 0.1 if last else 1.0, 0.0)
+            if cause != K.C_CONTACT:
+                return False
+        return True
+
+    def mate_from(self, m: int, v: np.ndarray) -> bool:
+        """Mate with part m from the side opposite the direction v it is to be towed in:
+        goto a point just off that side, then mate-part; other sides nearest to it next;
+        the plain mate (hops) last."""
+        ang0 = math.atan2(-v[1], -v[0])
+        offs = sorted(np.linspace(-math.pi, math.pi, 24, endpoint=False), key=abs)
+        tries = 0
+        for da in offs:
+            w = np.array([math.cos(ang0 + da), math.sin(ang0 + da)])
+            pre = self.P[m] + w * (self.R[m] + self.rho_r + 0.6)
+            if self._robot_gap(pre) < 0.35:
+                continue
+            tries += 1
+            if self.goto(pre) and self.mate_segment(m) == K.C_CONTACT:
+                return True
+            if tries >= 3:
+                break
+        return self.mate(m)
+
+    # -- the part in tow -------------------------------------------------------------
+    def staging(self, m: int) -> np.ndarray | None:
+        """A point outside part m's goal from which a straight push brings it in with the
+        robot behind it, on the free side: the corridor of the part and of the robot behind
+        it clear of every other part; the widest corridor, outward preferred."""
+        G, P, R, rho = self.G[m], self.P, self.R, self.rho_r
+        D = R[m] + 2 * rho + 1.0
+        placed = [k for k in range(self.n) if k != m and _err(P, self.G, k) <= self.p.goal_tol]
+        out = G - P[placed].mean(axis=0) if placed else np.zeros(2)
+        no = float(np.linalg.norm(out))
+        out = out / no if no > 0 else out
+        gp0 = K.disk_clearance(float(G[0]), float(G[1]), float(R[m]), P, R, m, -1, self.box)
+        best, arg = -np.inf, None
+        for a in np.linspace(-math.pi, math.pi, 48, endpoint=False):
+            u = np.array([math.cos(a), math.sin(a)])
+            score = np.inf
+            for t in np.linspace(0.0, D, 13):
+                b = G + u * t
+                rr = b + u * (R[m] + rho + 0.05)
+                gr = K.disk_clearance(float(rr[0]), float(rr[1]), rho, P, R, m, -1, self.box)
+                score = min(score, gr)
+                if t > 0:
+                    gp = K.disk_clearance(float(b[0]), float(b[1]), float(R[m]), P, R, m, -1, self.box)
+                    if gp < min(0.3, gp0):
+                        score = -np.inf
+                    score = min(score, gp + 0.3)
+                if score < 0.2:
+                    score = -np.inf
+                    break
+            score = min(score, 3.0) + 0.5 * float(u @ out)
+            if score > best:
+                best, arg = score, G + u * D
+        return arg
+
+    def part_route(self, m: int, target: np.ndarray, goal: bool) -> list[np.ndarray]:
+        """Waypoints of part m to ``target`` (via the staging point when it is its goal)."""
+        end = self.staging(m) if goal else target
+        if end is None:
+            end = target
+        if goal and float(np.linalg.norm(self.P[m] - target)) < self.R[m]:
+            return [target]
+        g = self.grid
+        clear = g.clearance(self.P, self.R, [m], 0.0)
+        free = clear >= self.R[m] + 0.4
+        comfy = max(float(self.R[m]), self.rho_r) + 1.5
+        a = g.nearest_free(self.P[m], free, 2.0)
+        b = g.nearest_free(end, free, 1.5)
+        wps: list[np.ndarray] = []
+        if a is not None and b is not None:
+            path = shortest_path(g, free, 1.0 + 4.0 * np.clip(comfy - clear, 0.0, None) / comfy, a, b)
+            if path is not None:
+                wps = shortcut(g, free, path, 20.0)[1:]
+        wps = wps[:-1] if wps else wps
+        wps.append(end)
+        if goal and end is not target:
+            wps.append(target)
+        return wps
+
+    def tow(self, m: int, target: np.ndarray, tol: float) -> bool:
+        p = self.p
+        goal = bool(np.array_equal(target, self.G[m]))
+        for attempt in range(2):
+            if self.budget_reason() in (K.R_SWITCH_BUDGET, K.R_STEP_BUDGET):
+                return False
+            if self.switches == p.pi_budget_switches_per_part * self.n and self.pi_budget < 0:
+                self.pi_budget = K.assembly_error(self.P, self.G)
+            self.switches += 1
+            self.event(K.MODE_NEXT, K.MODE_MATE, m, K.R_SELECTED, K.C_NONE)
+            wps = self.part_route(m, target, goal)
+            v = wps[0] - self.P[m]
+            nv = float(np.linalg.norm(v))
+            v = v / nv if nv > 1e-9 else np.array([1.0, 0.0])
+            if not self.mate_from(m, v):
+                return False
+            self.event(K.MODE_MATE, K.MODE_MOVE, m, K.R_MATED, K.C_CONTACT)
+            cg = math.hypot(self.P[m, 0] - self.r[0], self.P[m, 1] - self.r[1])
+            e0 = float(np.linalg.norm(self.P[m] - target))
+            s0 = self.P[m].copy()
+            cause = K.C_NONE
+            for k, w in enumerate(wps):
+                Gm = self.P.copy()
+                Gm[m] = w
+                th = math.atan2(self.P[m, 1] - self.r[1], self.P[m, 0] - self.r[0])
+                last = k == len(wps) - 1
+                arrive = 0.5 * p.goal_tol if last and goal else 1.0 if not last else 0.25
+                cause = self.segment(K.MODE_TOW, m, np.ascontiguousarray(Gm), arrive, p.k3 * (2.0 ** attempt),
+                                     cg, th)
+                if not last and float(np.linalg.norm(self.P[m] - w)) > 1.5:
+                    break
+            moved = float(np.linalg.norm(self.P[m] - s0))
+            good = moved > min(p.progress_min, 0.5 * e0)
+            self.event(K.MODE_MOVE, K.MODE_NEXT, m, K.R_MOVE_BLOCKED if good else K.R_MOVE_NO_PROGRESS, cause)
+            if float(np.linalg.norm(self.P[m] - target)) <= tol:
+                return True
+        return False

@@ -63,6 +63,10 @@ class Params:
             instead of the sum over all parts (used by the ``sequenced`` method; issue 10).
         seq_attempts: the ``sequenced`` method gives up on a part after this many failed
             placements (until another part is placed).
+        seq_route: the ``sequenced`` method moves through waypoints of free-space roadmaps
+            (the robot by goto segments, the towed part by move-part segments) and pushes each
+            part into its goal from a staging point outside it.
+        k_goto: exponent of the squared distance to the point in the goto controller.
 
     """
 
@@ -95,6 +99,8 @@ class Params:
     pi_budget_switches_per_part: int = 3
     own_error: bool = False
     seq_attempts: int = 3
+    seq_route: bool = False
+    k_goto: float = 4.0
 
     def __post_init__(self) -> None:
         for f in fields(self):

@@ -44,6 +44,11 @@ POLICIES: dict[str, Policy] = {
                "assembly's peel order, parts standing on the next goal parked first, each step a mate-part and "
                "a move-part on the towed part's own error; replanned when a step fails.",
                {"method": "sequenced", "own_error": True, "k3": 24.0, "switch_budget": 400}),
+        Policy("routed", "As sequenced, with routed motions: the robot reaches each part through waypoints of a "
+               "roadmap of its free space (a goto controller: a navigation function with a point goal) and mates "
+               "on the side opposite the tow; the part is towed through roadmap waypoints by move-part and pushed "
+               "into its goal from a staging point outside it, the robot behind it.",
+               {"method": "sequenced", "own_error": True, "k3": 24.0, "switch_budget": 400, "seq_route": True}),
         Policy("sequenced-sum", "As sequenced, but move-part keeps gamma summed over all parts (eq. 5): "
                "isolates the own-error cost.", {"method": "sequenced", "own_error": False, "switch_budget": 400}),
         Policy("planner", "The sequential planning baseline (pipeline.baseline): one part at a time along "
