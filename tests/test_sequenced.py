@@ -55,3 +55,46 @@ def test_peel_order_and_parking():
 def test_new_parameters_default_off():
     d = Params()
     assert d.own_error is False and d.method == "reactive"
+
+
+@settings(max_examples=10, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(seed=st.integers(0, 2**31 - 1), n=st.sampled_from([8, 12, 16, 20]), fill=st.sampled_from([0.044, 0.10, 0.20]),
+       layout=st.sampled_from(["compact", "scattered"]))
+def test_routed_every_step_is_safe(warm, seed, n, fill, layout):
+    """The routed policy (goto and tow segments through roadmap waypoints) on random hard
+    instances: every integration step logged and checked."""
+    p = generate_problem(np.random.default_rng(seed), n, (2.5, 5.0), 0.35, fill=fill, layout=layout)
+    params = Params.from_mapping({"policy": "routed", "log_all": True, "switch_budget": 3 * n,
+                                  "max_steps": 60_000})
+    res = simulate(p, params)
+    assert_safe(p, res.trace)
+    assert res.trace[:, -1].min() > 0
+    assert set(np.unique(res.trace[:, 2]).astype(int)) <= {0, 1, 2, 3}  # goto/tow rows logged as mate/move
+    assert set(res.events[:, 0].astype(int)) <= set(res.trace[:, 0].astype(int))
+
+
+def test_routed_assembles_compact_instances(warm):
+    for seed in (1, 2):
+        p = generate_problem(np.random.default_rng(seed), 12, (2.5, 5.0), 0.35, fill=0.044, layout="compact")
+        res = simulate(p, Params.from_mapping({"policy": "routed"}))
+        assert res.success, (seed, res.message)
+
+
+def test_roadmap_path_avoids_the_parts():
+    from pipeline.engine.routes import Grid, shortcut, shortest_path
+
+    box = np.array([0.0, 40.0, 0.0, 40.0])
+    P = np.array([[20.0, 20.0], [20.0, 8.0]])
+    R = np.array([6.0, 4.0])
+    g = Grid(box, 0.5)
+    clear = g.clearance(P, R, [], 3.0)
+    free = clear >= 0.3
+    a, b = g.cell(np.array([5.0, 20.0])), g.cell(np.array([35.0, 20.0]))
+    path = shortest_path(g, free, np.ones(g.shape), a, b)
+    assert path is not None and path[0] == a and path[-1] == b
+    wps = shortcut(g, free, path, 15.0)
+    assert all(np.linalg.norm(w - q) <= 15.0 + 1e-9 for w, q in zip(wps, wps[1:]))
+    for w, q in zip(wps, wps[1:]):
+        for t in np.linspace(0, 1, 50):
+            x = w + t * (q - w)
+            assert (np.hypot(*(P - x).T) - R - 3.0).min() > -g.res  # within a cell of free space

@@ -10,6 +10,7 @@ integrator as every other motion (:func:`pipeline.engine.kernels._segment`).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numpy as np
 from scipy.sparse import csr_matrix
@@ -51,9 +52,12 @@ class Grid:
     def point(self, ij: tuple[int, int]) -> np.ndarray:
         return np.array([self.xs[ij[0]], self.ys[ij[1]]])
 
-    def nearest_free(self, pt: np.ndarray, free: np.ndarray, within: float) -> tuple[int, int] | None:
+    def nearest_free(self, pt: np.ndarray, free: np.ndarray, within: float,
+                     reach: Callable[[np.ndarray], bool] | None = None) -> tuple[int, int] | None:
+        """The free cell nearest to ``pt`` (within ``within``) that ``reach`` accepts (a body
+        at pt can move straight to it), or None."""
         i, j = self.cell(pt)
-        if free[i, j]:
+        if free[i, j] and (reach is None or reach(self.point((i, j)))):
             return i, j
         w = int(math.ceil(within / self.res))
         i0, i1 = max(0, i - w), min(self.shape[0], i + w + 1)
@@ -63,8 +67,11 @@ class Grid:
             return None
         ii, jj = np.nonzero(sub)
         d = (ii + i0 - i) ** 2 + (jj + j0 - j) ** 2
-        k = int(np.argmin(d))
-        return int(ii[k] + i0), int(jj[k] + j0)
+        for k in np.argsort(d, kind="stable")[:200]:
+            c = int(ii[k] + i0), int(jj[k] + j0)
+            if reach is None or reach(self.point(c)):
+                return c
+        return None
 
 
 def shortest_path(grid: Grid, free: np.ndarray, cost: np.ndarray, a: tuple[int, int],

@@ -264,6 +264,10 @@ class _Run:
                 return True
         return False
 
+    def choose(self, candidates: list[int]) -> int:
+        """The part to place next: the first candidate in the queue."""
+        return candidates[0]
+
     def finish(self, term: int):
         last = int(self.events[self.ne - 1, 4]) if self.ne else -1
         self.event(K.MODE_NEXT, K.MODE_DONE, last, term, K.C_NONE)
@@ -301,7 +305,7 @@ def run_sequenced(problem, p):
         candidates = [i for i in todo if fails[i] < p.seq_attempts]
         if not candidates:
             return run.finish(K.R_FIXED_POINT)
-        i = candidates[0]
+        i = run.choose(candidates)
         progress = False
         # clear the goal of part i first: park every part standing on it
         avoid = np.array([_err(P, G, k) > p.goal_tol for k in range(n)])
@@ -375,13 +379,24 @@ class _RoutedRun(_Run):
     def _robot_gap(self, q: np.ndarray) -> float:
         return K.disk_clearance(float(q[0]), float(q[1]), self.rho_r, self.P, self.R, -1, -1, self.box)
 
+    def _straight(self, a: np.ndarray, b: np.ndarray, rad: float, skip: int, need: float) -> bool:
+        """Whether a disk of radius ``rad`` moves straight from a to b with a gap of at least
+        ``need`` to every part but ``skip`` and the walls."""
+        k = max(2, int(math.ceil(float(np.linalg.norm(b - a)) / 0.2)))
+        for t in np.linspace(0.0, 1.0, k + 1)[1:]:
+            q = a + t * (b - a)
+            if K.disk_clearance(float(q[0]), float(q[1]), rad, self.P, self.R, skip, -1, self.box) < need:
+                return False
+        return True
+
     def goto(self, target: np.ndarray) -> bool:
         """Drive the robot to ``target`` through the roadmap's waypoints (goto segments)."""
         g = self.grid
         clear = g.clearance(self.P, self.R, [], self.rho_r)
         free = clear >= 0.3
-        a = g.nearest_free(self.r, free, 3.0)
-        b = g.nearest_free(target, free, 1.5)
+        r0 = self.r.copy()
+        a = g.nearest_free(self.r, free, 3.0, lambda q: self._straight(r0, q, self.rho_r, -1, 0.0))
+        b = g.nearest_free(target, free, 1.5, lambda q: self._straight(target, q, self.rho_r, -1, 0.0))
         if a is None or b is None:
             return False
         path = shortest_path(g, free, 1.0 + np.clip(2.0 - clear, 0.0, None), a, b)
@@ -402,18 +417,72 @@ class _RoutedRun(_Run):
         the plain mate (hops) last."""
         ang0 = math.atan2(-v[1], -v[0])
         offs = sorted(np.linspace(-math.pi, math.pi, 24, endpoint=False), key=abs)
+        g = self.grid
+        free = g.clearance(self.P, self.R, [], self.rho_r) >= 0.3
+        lab, _ = ndimage.label(free)
+        r0 = self.r.copy()
+        a = g.nearest_free(r0, free, 3.0, lambda q: self._straight(r0, q, self.rho_r, -1, 0.0))
+        home = lab[a] if a is not None else -1
         tries = 0
         for da in offs:
             w = np.array([math.cos(ang0 + da), math.sin(ang0 + da)])
             pre = self.P[m] + w * (self.R[m] + self.rho_r + 0.6)
             if self._robot_gap(pre) < 0.35:
                 continue
+            b = g.nearest_free(pre, free, 1.5)
+            if b is None or lab[b] != home:
+                continue  # a side the robot cannot reach
             tries += 1
             if self.goto(pre) and self.mate_segment(m) == K.C_CONTACT:
                 return True
             if tries >= 3:
                 break
         return self.mate(m)
+
+    # -- the order -------------------------------------------------------------------
+    def _reachable(self, P: np.ndarray, todo: list[int]) -> tuple[bool, bool]:
+        """With the parts at P: (whether every part in ``todo`` has a free-space path for
+        itself to the neighbourhood of its goal, whether the robot can reach every one)."""
+        g = self.grid
+        base = g.clearance(P, self.R, [], 0.0)
+        near = g.C.reshape(g.shape + (2,))
+        parts_ok = True
+        for j in todo:
+            clear = g.clearance(P, self.R, [j], 0.0)
+            lab, _ = ndimage.label(clear >= self.R[j] + 0.4)
+            a = lab[g.cell(P[j])]
+            dg = np.hypot(near[..., 0] - self.G[j, 0], near[..., 1] - self.G[j, 1])
+            if a == 0 or not (lab[dg <= self.R[j] + 2 * self.rho_r + 2.0] == a).any():
+                parts_ok = False
+                break
+        lab, _ = ndimage.label(base - self.rho_r >= 0.3)
+        a = lab[g.cell(self.r)]
+        robot_ok = True
+        for j in todo:
+            dj = np.hypot(near[..., 0] - P[j, 0], near[..., 1] - P[j, 1])
+            if a == 0 or not (lab[dj <= self.R[j] + self.rho_r + 1.5] == a).any():
+                robot_ok = False
+                break
+        return parts_ok, robot_ok
+
+    def choose(self, candidates: list[int]) -> int:
+        """The first candidate in the queue whose placement leaves every other part a path
+        to its goal and within the robot's reach; else the first that leaves the parts their
+        paths; else the first."""
+        if len(candidates) == 1:
+            return candidates[0]
+        todo = [k for k in range(self.n) if _err(self.P, self.G, k) > self.p.goal_tol]
+        fallback = -1
+        for i in candidates:
+            Q = self.P.copy()
+            Q[i] = self.G[i]
+            rest = [k for k in todo if k != i]
+            parts_ok, robot_ok = self._reachable(Q, rest)
+            if parts_ok and robot_ok:
+                return i
+            if parts_ok and fallback < 0:
+                fallback = i
+        return fallback if fallback >= 0 else candidates[0]
 
     # -- the part in tow -------------------------------------------------------------
     def staging(self, m: int) -> np.ndarray | None:
@@ -460,8 +529,9 @@ class _RoutedRun(_Run):
         clear = g.clearance(self.P, self.R, [m], 0.0)
         free = clear >= self.R[m] + 0.4
         comfy = max(float(self.R[m]), self.rho_r) + 1.5
-        a = g.nearest_free(self.P[m], free, 2.0)
-        b = g.nearest_free(end, free, 1.5)
+        b0 = self.P[m].copy()
+        a = g.nearest_free(b0, free, 3.0, lambda q: self._straight(b0, q, float(self.R[m]), m, 0.05))
+        b = g.nearest_free(end, free, 1.5, lambda q: self._straight(end, q, float(self.R[m]), m, 0.05))
         wps: list[np.ndarray] = []
         if a is not None and b is not None:
             path = shortest_path(g, free, 1.0 + 4.0 * np.clip(comfy - clear, 0.0, None) / comfy, a, b)
