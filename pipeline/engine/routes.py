@@ -131,8 +131,9 @@ def shortcut(grid: Grid, free: np.ndarray, path: list[tuple[int, int]], max_leg:
 
 
 def _visible(grid: Grid, free: np.ndarray, a: np.ndarray, b: np.ndarray) -> bool:
-    k = max(2, int(math.ceil(np.linalg.norm(b - a) / (0.5 * grid.res))))
-    for t in np.linspace(0.0, 1.0, k + 1):
-        if not free[grid.cell(a + t * (b - a))]:
-            return False
-    return True
+    k = max(2, int(math.ceil(float(np.linalg.norm(b - a)) / (0.5 * grid.res))))
+    t = np.linspace(0.0, 1.0, k + 1)[:, None]
+    q = a + t * (b - a)
+    i = np.clip(np.rint((q[:, 0] - grid.xs[0]) / grid.res).astype(np.int64), 0, grid.shape[0] - 1)
+    j = np.clip(np.rint((q[:, 1] - grid.ys[0]) / grid.res).astype(np.int64), 0, grid.shape[1] - 1)
+    return bool(free[i, j].all())

@@ -440,22 +440,33 @@ class _RoutedRun(_Run):
         return self.mate(m)
 
     # -- the order -------------------------------------------------------------------
-    def _reachable(self, P: np.ndarray, todo: list[int]) -> tuple[bool, bool]:
-        """With the parts at P: (whether every part in ``todo`` has a free-space path for
-        itself to the neighbourhood of its goal, whether the robot can reach every one)."""
+    def _fields(self, P: np.ndarray) -> np.ndarray:
+        """Distance from every cell to the surface of each part at P: (n, nx, ny)."""
         g = self.grid
-        base = g.clearance(P, self.R, [], 0.0)
+        X = g.C[:, 0].reshape(g.shape)
+        Y = g.C[:, 1].reshape(g.shape)
+        return np.stack([np.hypot(X - P[k, 0], Y - P[k, 1]) - self.R[k] for k in range(P.shape[0])])
+
+    def _reachable(self, F: np.ndarray, P: np.ndarray, todo: list[int]) -> tuple[bool, bool]:
+        """With the parts at P (their distance fields F): (whether every part in ``todo`` has
+        a free-space path for itself to the neighbourhood of its goal, whether the robot can
+        reach every one)."""
+        g = self.grid
+        two = np.partition(F, 1, axis=0)[:2] if F.shape[0] > 1 else np.stack([F[0], F[0] * 0 + np.inf])
+        first = np.minimum(two[0], g.wall)
+        second = np.minimum(two[1], g.wall)
+        arg = np.argmin(F, axis=0)
         near = g.C.reshape(g.shape + (2,))
         parts_ok = True
         for j in todo:
-            clear = g.clearance(P, self.R, [j], 0.0)
+            clear = np.where(arg == j, second, first)
             lab, _ = ndimage.label(clear >= self.R[j] + 0.4)
             a = lab[g.cell(P[j])]
             dg = np.hypot(near[..., 0] - self.G[j, 0], near[..., 1] - self.G[j, 1])
             if a == 0 or not (lab[dg <= self.R[j] + 2 * self.rho_r + 2.0] == a).any():
                 parts_ok = False
                 break
-        lab, _ = ndimage.label(base - self.rho_r >= 0.3)
+        lab, _ = ndimage.label(first - self.rho_r >= 0.3)
         a = lab[g.cell(self.r)]
         robot_ok = True
         for j in todo:
@@ -472,17 +483,24 @@ class _RoutedRun(_Run):
         if len(candidates) == 1:
             return candidates[0]
         todo = [k for k in range(self.n) if _err(self.P, self.G, k) > self.p.goal_tol]
+        F = self._fields(self.P)
         fallback = -1
         for i in candidates:
             Q = self.P.copy()
             Q[i] = self.G[i]
+            Fi = F.copy()
+            Fi[i] = self._field(Q[i], float(self.R[i]))
             rest = [k for k in todo if k != i]
-            parts_ok, robot_ok = self._reachable(Q, rest)
+            parts_ok, robot_ok = self._reachable(Fi, Q, rest)
             if parts_ok and robot_ok:
                 return i
             if parts_ok and fallback < 0:
                 fallback = i
         return fallback if fallback >= 0 else candidates[0]
+
+    def _field(self, c: np.ndarray, rad: float) -> np.ndarray:
+        g = self.grid
+        return np.hypot(g.C[:, 0] - c[0], g.C[:, 1] - c[1]).reshape(g.shape) - rad
 
     # -- the part in tow -------------------------------------------------------------
     def staging(self, m: int) -> np.ndarray | None:
