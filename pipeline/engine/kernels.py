@@ -24,12 +24,11 @@ MODE_NEXT = 0
 MODE_MATE = 1
 MODE_MOVE = 2
 MODE_DONE = 3
-# Not an automaton mode: the robot alone driven to a point (the sequenced executive's waypoints);
-# its rows are logged as mate-part (the robot moves, no part in tow).
-MODE_GOTO = 4
-# Not an automaton mode: move-part toward a waypoint G[m] that ends on arrival within k2 of it;
-# logged as move-part.
-MODE_TOW = 5
+# Segment kinds of _segment that are not automaton modes (their rows are logged as the mode
+# named): the robot alone driven to a point, the sequenced executive's waypoints (mate-part);
+# move-part toward a waypoint G[m] that ends on arrival within k2 of it (move-part).
+SEG_GOTO = 4
+SEG_TOW = 5
 
 # Why a transition fired (events table `reason`).
 R_START = 0  # the run begins in next-part
@@ -475,7 +474,7 @@ def _log_event(buf, n, step, t, frm, to, part, reason, cause):
 def _potential(mode, x, cg, m, P, G, R, rho_r, k2, k3, box, variant, grad, value):
     if mode == MODE_MATE:
         F = mate_potential(x[0], x[1], m, P, R, rho_r, k2, box, grad, value)
-    elif mode == MODE_GOTO:
+    elif mode == SEG_GOTO:
         F = point_potential(x[0], x[1], G[0, 0], G[0, 1], P, R, rho_r, k2, box, grad, value)
     else:
         F = move_potential(x[0], x[1], x[2], cg, m, P, G, R, rho_r, k3, box, variant == VARIANT_PRINTED,
@@ -538,10 +537,10 @@ def _segment(mode, m, r, P, G, R, rho_r, box, s, k2, k3, cg, th0, step0, t0, tra
     """Integrate the normalised gradient flow x' = -grad F / |grad F| of one controller.
 
     Mate-part: x = r. Move-part: x = (r, theta), the metric (r, c_g theta). Goto
-    (``MODE_GOTO``, the sequenced executive's waypoints): x = r descends
+    (``SEG_GOTO``, the sequenced executive's waypoints): x = r descends
     :func:`point_potential` toward the point G[0] with exponent k2 and arrives (cause
     C_CONTACT) within ``cg`` of it; m is -1 and its rows are logged as mate-part. Tow
-    (``MODE_TOW``): move-part that arrives (cause C_CONTACT) when part m is within ``k2`` of
+    (``SEG_TOW``): move-part that arrives (cause C_CONTACT) when part m is within ``k2`` of
     G[m] (move-part has no k2), logged as move-part. An embedded
     Euler/Heun pair controls the step: the local error is estimated as
     h/2 |d(x + h d(x)) - d(x)| and kept below ``atol``, and the turn of the direction over
@@ -570,8 +569,8 @@ def _segment(mode, m, r, P, G, R, rho_r, box, s, k2, k3, cg, th0, step0, t0, tra
     log_arc = s.log_arc
     log_rel = s.log_rel
     log_all = s.log_all
-    lmode = MODE_MATE if mode == MODE_GOTO else MODE_MOVE if mode == MODE_TOW else mode  # as logged
-    tow = mode == MODE_TOW
+    lmode = MODE_MATE if mode == SEG_GOTO else MODE_MOVE if mode == SEG_TOW else mode  # as logged
+    tow = mode == SEG_TOW
     arrive = k2 if tow else 0.0
     if tow:
         mode = MODE_MOVE
@@ -607,7 +606,7 @@ def _segment(mode, m, r, P, G, R, rho_r, box, s, k2, k3, cg, th0, step0, t0, tra
                 break
             cl = disk_clearance(x[0], x[1], rho_r, P, R, -1, -1, box)
             hb = 0.5 * cl
-        elif mode == MODE_GOTO:
+        elif mode == SEG_GOTO:
             # arrival: within cg (the arrival radius) of the point G[0]
             if math.sqrt((x[0] - G[0, 0]) ** 2 + (x[1] - G[0, 1]) ** 2) < cg:
                 cause = C_CONTACT

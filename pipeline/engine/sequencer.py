@@ -21,6 +21,14 @@ mate-part and move-part controllers through the same integrator
   k3 (move); a part that keeps failing has the parts nearest its straight tow path parked, and
   is then put back at the end of the queue. The run ends assembled, when every remaining step
   has failed ``seq_attempts`` times (a fixed point), or on the switch or step budget.
+- **Routed motions** (``seq_route``, the ``routed`` policy; :class:`_RoutedRun`): the robot
+  reaches a part through waypoints of a grid roadmap of its free space
+  (:mod:`pipeline.engine.routes`), each reached by a goto segment (a navigation function with a
+  point goal, :func:`pipeline.engine.kernels.point_potential`), and mates on the side opposite
+  the tow; the part is towed through roadmap waypoints by move-part segments that end on
+  arrival (``SEG_TOW``), and pushed into its goal from a staging point outside the goal pocket
+  so that the robot ends on the outer side; the next part is the first in the queue whose
+  placement leaves every other part a path to its goal and the robot its reach.
 """
 
 from __future__ import annotations
@@ -405,7 +413,7 @@ class _RoutedRun(_Run):
         wps = shortcut(g, free, path, 15.0)[1:] + [target]
         for k, w in enumerate(wps):
             last = k == len(wps) - 1
-            cause = self.segment(K.MODE_GOTO, -1, np.ascontiguousarray(w.reshape(1, 2)), self.p.k_goto,
+            cause = self.segment(K.SEG_GOTO, -1, np.ascontiguousarray(w.reshape(1, 2)), self.p.k_goto,
                                  self.p.k3, 0.1 if last else 1.0, 0.0)
             if cause != K.C_CONTACT:
                 return False
@@ -588,7 +596,7 @@ class _RoutedRun(_Run):
                 th = math.atan2(self.P[m, 1] - self.r[1], self.P[m, 0] - self.r[0])
                 last = k == len(wps) - 1
                 arrive = 0.5 * p.goal_tol if last and goal else 1.0 if not last else 0.25
-                cause = self.segment(K.MODE_TOW, m, np.ascontiguousarray(Gm), arrive, p.k3 * (2.0 ** attempt),
+                cause = self.segment(K.SEG_TOW, m, np.ascontiguousarray(Gm), arrive, p.k3 * (2.0 ** attempt),
                                      cg, th)
                 if not last and float(np.linalg.norm(self.P[m] - w)) > 1.5:
                     break

@@ -47,7 +47,8 @@ POLICIES: dict[str, Policy] = {
         Policy("routed", "As sequenced, with routed motions: the robot reaches each part through waypoints of a "
                "roadmap of its free space (a goto controller: a navigation function with a point goal) and mates "
                "on the side opposite the tow; the part is towed through roadmap waypoints by move-part and pushed "
-               "into its goal from a staging point outside it, the robot behind it.",
+               "into its goal from a staging point outside it, the robot behind it; the next part is the first in the "
+               "peel queue whose placement leaves every other part a path to its goal and the robot its reach.",
                {"method": "sequenced", "own_error": True, "k3": 24.0, "switch_budget": 400, "seq_route": True}),
         Policy("sequenced-sum", "As sequenced, but move-part keeps gamma summed over all parts (eq. 5): "
                "isolates the own-error cost.", {"method": "sequenced", "own_error": False, "switch_budget": 400}),
