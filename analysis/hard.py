@@ -35,7 +35,7 @@
 from pipeline.analysis.notebook import parameters, show
 
 P = parameters({"study_dirs": "runs/policies-hard", "figures_dir": "analysis/figures",
-                "results_dir": "analysis/results", "planner": "planner"},
+                "results_dir": "analysis/results", "planner": "planner", "frame_dir": ""},
                paths=("figures_dir", "results_dir"))
 print({k: str(v) for k, v in P.items()})
 
@@ -56,6 +56,7 @@ for d in dirs:
     r["study_dir"] = str(d)
     frames.append(r)
 runs = pd.concat(frames, ignore_index=True)
+runs["fill"] = runs["fill"].round(3)  # the nominal fill of the cell (the generator hits it to rounding)
 # the same instance under every policy: a sweep prefixes run ids with its point (p<k>-)
 runs["instance"] = runs["run_id"].str.replace(r"^p\d+-", "", regex=True)
 planner = P["planner"]
@@ -160,10 +161,14 @@ from pipeline.analysis.load import read_study
 
 solved = runs[(runs["policy"] == best) & runs["success"].astype(bool)].sort_values(
     ["n_parts", "fill", "switches"], ascending=[False, False, True])
-strip_run = None
-if len(solved) and (Path(solved["study_dir"].iloc[0]) / "states" / f"{solved['run_id'].iloc[0]}.parquet").exists():
-    strip_run = str(solved["run_id"].iloc[0])
-    fig2 = frame_strip(read_study(solved["study_dir"].iloc[0]), strip_run)
+strip_run, strip_dir = None, None
+if P["frame_dir"]:  # a study directory holding that run with its states (when the benchmark ran without)
+    strip_dir = Path(P["frame_dir"])
+    strip_run = str(read_table(strip_dir / "runs.parquet")["run_id"].iloc[0])
+elif len(solved) and (Path(solved["study_dir"].iloc[0]) / "states" / f"{solved['run_id'].iloc[0]}.parquet").exists():
+    strip_dir, strip_run = Path(solved["study_dir"].iloc[0]), str(solved["run_id"].iloc[0])
+if strip_run is not None and strip_dir is not None:
+    fig2 = frame_strip(read_study(strip_dir), strip_run)
     show(fig2)
     save_figure(fig2, P["figures_dir"] / "frames_hard.png")
     print("frame strip of", strip_run)

@@ -2,4 +2,4 @@
 # disk-assembly sweep --file sweeps/policies-generated.yaml   (writes runs/policies-generated/)
 study: generated
 grid:
-  policy: [corrected, printed, bounded, clear-path, farthest, round-robin, nearest, annealed, clear-greedy, planner]
+  policy: [corrected, printed, bounded, clear-path, farthest, round-robin, nearest, annealed, clear-greedy, sequenced, routed, planner]

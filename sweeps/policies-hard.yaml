@@ -3,4 +3,4 @@
 # disk-assembly sweep --file sweeps/policies-hard.yaml   (writes runs/policies-hard/; tens of minutes)
 study: hard
 grid:
-  policy: [corrected, annealed, sequenced, sequenced-sum, planner]
+  policy: [corrected, annealed, sequenced, routed, planner]
