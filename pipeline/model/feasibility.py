@@ -111,6 +111,7 @@ def _covers_circle(arcs: list[tuple[float, float]]) -> bool:
     ctr = np.array([a for a, _ in arcs])
     hw = np.array([w for _, w in arcs])
     ends = np.concatenate([ctr - hw, ctr + hw])
+    # strictly inside another arc, by more than rounding (conservative: fewer proofs)
     inside = np.abs(((ends[:, None] - ctr[None, :]) + math.pi) % TWO_PI - math.pi) < hw[None, :] - 1e-9
     m = len(arcs)
     inside[np.arange(2 * m), np.r_[np.arange(m), np.arange(m)]] = False
@@ -127,17 +128,10 @@ def free_directions(arcs: list[tuple[float, float]]) -> float:
     """
     if not arcs:
         return TWO_PI
-    if any(hw >= math.pi for _, hw in arcs):
+    if _covers_circle(arcs):
         return 0.0
     ctr = np.array([a for a, _ in arcs])
     hw = np.array([w for _, w in arcs])
-    ends = np.concatenate([ctr - hw, ctr + hw])
-    # strictly inside another arc, by more than rounding (conservative: fewer proofs)
-    inside = np.abs(((ends[:, None] - ctr[None, :]) + math.pi) % TWO_PI - math.pi) < hw[None, :] - 1e-9
-    m = len(arcs)
-    inside[np.arange(2 * m), np.r_[np.arange(m), np.arange(m)]] = False
-    if inside.any(axis=1).all():
-        return 0.0
     covered = (np.abs(((_SAMPLES[:, None] - ctr[None, :]) + math.pi) % TWO_PI - math.pi) < hw[None, :]).any(axis=1)
     free = float((~covered).sum()) * TWO_PI / _SAMPLES.size
     return free if free > 0.0 else 1e-300
