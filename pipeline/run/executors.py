@@ -11,6 +11,7 @@ import contextlib
 import multiprocessing as mp
 import os
 import signal
+import time
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from typing import Any, Protocol
@@ -144,8 +145,8 @@ def _dask_batch(fn: Callable[[Any], Any], batch: list[tuple[int, Any]], queue_na
 
     queue = Queue(queue_name)
     try:
-        done = set(Variable(done_name).get(timeout=5) or ())
-    except Exception:  # noqa: BLE001 - no variable yet: nothing done
+        done = set(Variable(done_name).get(timeout=1) or ())
+    except Exception:  # noqa: BLE001 - no variable (an old client): nothing done
         done = set()
     ran = 0
     for index, item in batch:
@@ -218,7 +219,8 @@ class DaskExecutor:
         tries: dict[int, int] = {}
         in_flight: dict[Any, list[int]] = {}
         rechecked: set[Any] = set()
-        published = 0
+        published, last_publish = 0, time.monotonic()
+        done_var.set([])  # a batch that finds no variable would wait for one
 
         def fail_or_retry(i: int, exc: BaseException) -> bool:
             """True if run i is given up (report it), False if it goes back in the queue."""
@@ -263,9 +265,9 @@ class DaskExecutor:
                         if fail_or_retry(i, why):
                             done.add(i)
                             yield items[i], None, why
-                if len(done) - published >= max(1, workers):
-                    done_var.set(sorted(done))
-                    published = len(done)
+                if len(done) > published and time.monotonic() - last_publish > 0.5:
+                    done_var.set(sorted(done))  # for batches the scheduler re-runs after a worker died
+                    published, last_publish = len(done), time.monotonic()
         finally:
             with contextlib.suppress(Exception):
                 done_var.delete()
