@@ -70,13 +70,15 @@ def start_cluster(tmp: Path) -> tuple[str, list[subprocess.Popen]]:
 def peak_rss_mb(args: list[str], kill_after: float | None = None) -> tuple[float, float, int]:
     """(wall s, the process's peak RSS in MB, exit status) of one CLI process."""
     t0 = time.perf_counter()
-    proc = subprocess.Popen([*CLI, *args], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    log = open(Path(tempfile.gettempdir()) / "bench_scale.stderr", "ab")  # noqa: SIM115 - closed below
+    proc = subprocess.Popen([*CLI, *args], stdout=subprocess.DEVNULL, stderr=log)
     if kill_after is not None:
         try:
             proc.wait(timeout=kill_after)
         except subprocess.TimeoutExpired:
             proc.send_signal(signal.SIGKILL)
     _, status, usage = os.wait4(proc.pid, 0)
+    log.close()
     return time.perf_counter() - t0, usage.ru_maxrss / 1024, os.waitstatus_to_exitcode(status)
 
 
@@ -117,7 +119,7 @@ def main() -> None:
                 on_dask = ["--executor", "dask", "--scheduler", address]
                 args = [*SWEEP_BIG, "--out", str(big), *on_dask]
                 full_w, full_mb, rc = peak_rss_mb([*SWEEP_BIG, "--out", str(tmp / "big-full"), *on_dask])
-                assert rc == 0
+                assert rc == 0, f"the sweep failed (exit {rc}): see {tempfile.gettempdir()}/bench_scale.stderr"
                 import pandas as pd
 
                 n = len(pd.read_parquet(tmp / "big-full" / "runs.parquet"))

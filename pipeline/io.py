@@ -67,11 +67,12 @@ class ParquetAppender:
         self.path = path
         self.tmp = _temp_beside(path)
         self.writer: pq.ParquetWriter | None = None
+        self.schema: pa.Schema | None = None
 
     def write(self, df: pd.DataFrame) -> None:
-        schema = self.writer.schema_arrow if self.writer is not None else None
-        table = pa.Table.from_pandas(df, schema=schema, preserve_index=False)
+        table = pa.Table.from_pandas(df, schema=self.schema, preserve_index=False)
         if self.writer is None:
+            self.schema = table.schema
             self.writer = pq.ParquetWriter(self.tmp, table.schema, compression="zstd")
         self.writer.write_table(table)
 

@@ -79,3 +79,17 @@ def test_a_different_study_is_not_mixed_in(tmp_path, warm):
         run_study(load_study("smoke", {"k3": 30.0}).select(max_starts=1), Outputs(tmp_path / "a"))
     out = run_study(load_study("smoke", {"k3": 30.0}).select(max_starts=1), Outputs(tmp_path / "a"), fresh=True)
     assert out.computed == 2
+
+
+def test_tables_written_in_several_chunks_hold_the_same_rows(tmp_path, warm, monkeypatch):
+    from pipeline.run import runner
+
+    st = load_study("smoke")
+    one = run_study(st, Outputs(tmp_path / "one", states=False), InlineExecutor())
+    monkeypatch.setattr(runner, "TABLE_CHUNK", 2)  # 6 runs -> 3 row groups
+    run_study(st, Outputs(tmp_path / "many", states=False), InlineExecutor())
+    assert one.computed == len(st.runs)
+    for name in ("runs", "bodies", "events"):
+        a = pd.read_parquet(tmp_path / "one" / f"{name}.parquet")
+        b = pd.read_parquet(tmp_path / "many" / f"{name}.parquet")
+        pd.testing.assert_frame_equal(a, b)
