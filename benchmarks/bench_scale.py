@@ -30,6 +30,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from pipeline.run.checkpoints import checkpointed
+
 HERE = Path(__file__).resolve().parent
 CLI = [sys.executable, "-m", "pipeline"]
 SWEEP_600 = ["sweep", "--study", "paper", "--grid", "k3=16,24,32,48", "--no-states", "--no-record", "-q"]
@@ -104,6 +106,15 @@ def main() -> None:
         lw, lc = min(local)
         eff = lc / (lw * cores)
         print(f"600-run sweep, local pool: {lw:.2f} s wall, {lc:.2f} s compute, efficiency {eff:.2f}")
+        one = min(wall(["simulate", "--study", "paper", "--run", "a-00", "--no-states", "--no-record", "-q",
+                        "--out", str(tmp / f"one{k}")]) for k in range(3))
+        print(f"a one-run study: {one:.2f} s (the fixed cost of a command)")
+        k3_16 = "k3=" + ",".join(str(v) for v in range(16, 64, 3))  # 16 values: 2400 runs
+        out = tmp / "local2400"
+        w2400 = wall([*SWEEP_600[:3], "--grid", k3_16, *SWEEP_600[5:], "--out", str(out)])
+        c2400 = compute_sum(out)
+        eff2400 = c2400 / (w2400 * cores)
+        print(f"2400-run sweep, local pool: {w2400:.2f} s wall, {c2400:.2f} s compute, efficiency {eff2400:.2f}")
         address, procs = start_cluster(tmp)
         try:
             wall([*SWEEP_600, "--out", str(tmp / "dwarm"), "--executor", "dask", "--scheduler", address])
@@ -113,7 +124,10 @@ def main() -> None:
             lines += ["## The 600-run sweep (paper x k3 = 16, 24, 32, 48; states and recordings off)", "",
                       "| executor | wall (best of 3) | sum of compute_s | efficiency | vs local |", "|---|---|---|---|---|",
                       f"| local pool ({cores} processes) | {lw:.2f} s | {lc:.2f} s | {eff:.2f} | 1.00 |",
-                      f"| Dask, running cluster (2 workers x 1 thread) | {dw:.2f} s | | | {dw / lw:.2f} |", ""]
+                      f"| Dask, running cluster (2 workers x 1 thread) | {dw:.2f} s | | | {dw / lw:.2f} |", "",
+                      f"- The fixed cost of a command (a one-run study, `simulate --run a-00`, best of 3): {one:.2f} s.",
+                      f"- The same sweep over 16 k3 values (2400 runs) on the local pool: {w2400:.2f} s wall, "
+                      f"{c2400:.2f} s compute, efficiency {eff2400:.2f}.", ""]
             if not a.skip_big:
                 big = tmp / "big"
                 on_dask = ["--executor", "dask", "--scheduler", address]
@@ -125,11 +139,13 @@ def main() -> None:
                 n = len(pd.read_parquet(tmp / "big-full" / "runs.parquet"))
                 print(f"{n}-run sweep on dask: {full_w:.1f} s, {n / full_w:.1f} runs/s, client peak {full_mb:.0f} MB")
                 kw, _, krc = peak_rss_mb(args, kill_after=0.4 * full_w)
-                kept = len(list((big / ".checkpoints").glob("*.json")))
+                kept = len(checkpointed(big))
                 rw, rmb, rrc = peak_rss_mb(args)
                 assert rrc == 0 and krc != 0
                 runs = pd.read_parquet(big / "runs.parquet")
-                ok_resume = len(runs) == n and runs["run_id"].is_unique
+                lines_after = checkpointed(big)  # one line a computed run, over both sessions
+                ok_resume = (len(runs) == n and runs["run_id"].is_unique and len(lines_after) == n
+                             and len(set(lines_after)) == n)
                 lw_big, lmb, lrc = peak_rss_mb([*SWEEP_BIG, "--out", str(tmp / "big-local")])
                 same = all((big / f).read_bytes() == (tmp / "big-local" / f).read_bytes()
                            for f in ("runs.parquet", "bodies.parquet", "events.parquet"))
@@ -141,8 +157,9 @@ def main() -> None:
                           f"| local pool | {lw_big:.1f} s | {n / lw_big:.1f} | {lmb:.0f} MB (client, workers apart) |",
                           "",
                           f"- Killed (SIGKILL) after {kw:.1f} s with {kept} finished runs checkpointed; the same command "
-                          f"then finished the other {n - kept} in {rw:.1f} s (peak {rmb:.0f} MB): all {n} runs once "
-                          f"each: {ok_resume}.",
+                          f"then finished the other {n - kept} in {rw:.1f} s (peak {rmb:.0f} MB). Every run in the "
+                          f"tables once, and computed once over both sessions (the checkpoint logs hold {len(lines_after)} "
+                          f"lines for {len(set(lines_after))} runs): {ok_resume}.",
                           f"- runs, bodies and events tables of the resumed Dask sweep equal the local pool's bit for "
                           f"bit: {same}.", ""]
         finally:

@@ -10,17 +10,36 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
-from pipeline.baseline import plan
-from pipeline.engine.sequencer import sequenced
-from pipeline.engine.simulate import simulate
 from pipeline.model.params import Params
 from pipeline.model.problem import Problem
 from pipeline.trajectory import RunResult
 
+# Each method is imported on its first run: the planner and the sequencer pull in scipy.ndimage
+# and scipy.sparse (~0.25 s), which a study of reactive runs never needs.
+
+
+def _reactive(problem: Problem, params: Params) -> RunResult:
+    from pipeline.engine.simulate import simulate
+
+    return simulate(problem, params)
+
+
+def _planner(problem: Problem, params: Params) -> RunResult:
+    from pipeline.baseline.planner import plan
+
+    return plan(problem, params)
+
+
+def _sequenced(problem: Problem, params: Params) -> RunResult:
+    from pipeline.engine.sequencer import sequenced
+
+    return sequenced(problem, params)
+
+
 METHODS: dict[str, Callable[[Problem, Params], RunResult]] = {
-    "reactive": simulate,
-    "planner": plan,
-    "sequenced": sequenced,
+    "reactive": _reactive,
+    "planner": _planner,
+    "sequenced": _sequenced,
 }
 
 

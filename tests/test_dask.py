@@ -17,6 +17,8 @@ import pytest
 
 pytest.importorskip("distributed")
 
+from pipeline.run.checkpoints import checkpointed  # noqa: E402
+
 from .test_study import read_all  # noqa: E402
 
 DASK = str(Path(sys.executable).parent / "dask")
@@ -95,13 +97,12 @@ def test_a_killed_worker_loses_only_its_run(tmp_path, cluster):
                             env={**os.environ, "PYTHONUNBUFFERED": "1"})
     t0 = time.time()
     while time.time() - t0 < 120:
-        d = out / ".checkpoints"
-        if d.exists() and len(list(d.glob("*.json"))) >= 10:
+        if len(checkpointed(out)) >= 10:
             break
         time.sleep(0.01)
     workers[0].send_signal(signal.SIGKILL)
     workers[0].wait()
-    done_at_kill = len(list((out / ".checkpoints").glob("*.json")))
+    done_at_kill = len(checkpointed(out))
     stdout, stderr = proc.communicate(timeout=300)
     assert proc.returncode == 0, stderr.decode()
     assert done_at_kill < 150, "the sweep finished before the worker was killed"

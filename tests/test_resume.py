@@ -10,6 +10,8 @@ import time
 
 import pytest
 
+from pipeline.run.checkpoints import checkpointed
+
 from .test_study import read_all
 
 ARGS = ["-m", "pipeline", "simulate", "--study", "paper", "--goal", "a", "--goal", "f", "--jobs", "1", "-q"]
@@ -25,8 +27,7 @@ def start(out):
 def wait_for_checkpoints(out, n, proc, timeout=120):
     t0 = time.time()
     while time.time() - t0 < timeout:
-        d = out / ".checkpoints"
-        if d.exists() and len(list(d.glob("*.json"))) >= n:
+        if len(checkpointed(out)) >= n:
             return
         if proc.poll() is not None:
             pytest.fail(f"the study ended before it could be interrupted: {proc.stderr.read().decode()}")
@@ -57,7 +58,7 @@ def test_interrupted_study_resumes_to_the_same_tables(tmp_path, reference, sig):
     if sig == signal.SIGINT:
         assert proc.returncode == 130
         assert "resume" in proc.stderr.read().decode()
-    done = len(list((out / ".checkpoints").glob("*.json")))
+    done = len(checkpointed(out))
     assert done < N_RUNS, "the study finished before the signal: nothing was interrupted"
     assert not (out / "runs.parquet").exists()  # the combined tables come only at the end
     finish(out)

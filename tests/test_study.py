@@ -81,14 +81,19 @@ def test_a_different_study_is_not_mixed_in(tmp_path, warm):
     assert out.computed == 2
 
 
-def test_tables_written_in_several_chunks_hold_the_same_rows(tmp_path, warm, monkeypatch):
+@pytest.mark.parametrize("limit", [("TABLE_CHUNK", 2), ("EVENT_CHUNK", 1)])
+def test_tables_written_in_several_chunks_hold_the_same_rows(tmp_path, warm, monkeypatch, limit):
+    import pyarrow.parquet as pq
+
     from pipeline.run import runner
 
     st = load_study("smoke")
     one = run_study(st, Outputs(tmp_path / "one", states=False), InlineExecutor())
-    monkeypatch.setattr(runner, "TABLE_CHUNK", 2)  # 6 runs -> 3 row groups
+    monkeypatch.setattr(runner, *limit)  # 6 runs -> 3 row groups (2 runs each) or 6 (a run each)
     run_study(st, Outputs(tmp_path / "many", states=False), InlineExecutor())
     assert one.computed == len(st.runs)
+    groups = pq.ParquetFile(tmp_path / "many" / "events.parquet").num_row_groups
+    assert groups == (3 if limit[0] == "TABLE_CHUNK" else len(st.runs))
     for name in ("runs", "bodies", "events"):
         a = pd.read_parquet(tmp_path / "one" / f"{name}.parquet")
         b = pd.read_parquet(tmp_path / "many" / f"{name}.parquet")

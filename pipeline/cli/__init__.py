@@ -7,6 +7,10 @@ as one line on stderr with exit status 2 (:func:`pipeline.cli.common.user_errors
 
 from __future__ import annotations
 
+import atexit
+import os
+import sys
+
 import typer
 
 from pipeline.cli import analyse, compare, info, log, serve, simulate, sweep, view
@@ -31,4 +35,25 @@ app.command()(info.studies)
 
 
 def main() -> None:  # pragma: no cover - the console script
-    app()
+    """Run the app, then leave without the interpreter's teardown.
+
+    Tearing down numba, llvmlite, pandas and pyarrow costs about 0.3 s a command, a tenth of a
+    short study. Every file the package writes is closed (and renamed) before its command
+    returns, so after the exit handlers have run and the streams are flushed nothing is left
+    for the teardown to do. An exception other than an exit propagates as usual.
+    """
+    try:
+        app()
+        code: int | str | None = 0
+    except SystemExit as exc:
+        code = exc.code
+    atexit._run_exitfuncs()
+    if isinstance(code, str):
+        print(code, file=sys.stderr)
+        code = 1
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):  # a closed pipe (e.g. `| head`): nothing more to say
+            pass
+    os._exit(code or 0)

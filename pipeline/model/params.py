@@ -6,7 +6,6 @@ that every parameter lands as a column in ``runs.parquet``.
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from dataclasses import dataclass, fields
 from typing import Any
@@ -171,7 +170,12 @@ class Params:
         return Params(**base)
 
     def as_dict(self) -> dict[str, Any]:
-        return dataclasses.asdict(self)
+        # every field is a number, a bool or a string: a flat copy is a deep one, and
+        # dataclasses.asdict's recursion costs 0.2 ms a run in rows and sweeps
+        return {name: getattr(self, name) for name in _FIELD_NAMES}
+
+
+_FIELD_NAMES = tuple(f.name for f in fields(Params))
 
 
 def parse_override(text: str) -> tuple[str, Any]:

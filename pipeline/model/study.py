@@ -70,11 +70,18 @@ class Study:
     def fingerprint(self) -> str:
         """Hash of everything that determines the results (the study, its parameters and the
         code that computes them): finished runs are reused only under the same fingerprint."""
+        return self._fingerprint
+
+    @functools.cached_property
+    def _fingerprint(self) -> str:
         blob = json.dumps({"study": self.resolved(), "code": code_fingerprint()}, sort_keys=True).encode()
         return hashlib.sha256(blob).hexdigest()[:16]
 
     def resolved(self) -> dict[str, Any]:
-        """The study as data: its source spec, the parameters and every run's problem."""
+        """The study as data: its source spec, the parameters and every run's problem.
+
+        Not kept: for a 10 000-run study it is ~90 MB of Python objects.
+        """
         return {
             "name": self.name,
             "spec": self.spec,

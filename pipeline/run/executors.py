@@ -8,12 +8,14 @@ tables do not depend on which executor ran them or how fast.
 from __future__ import annotations
 
 import contextlib
+import itertools
 import multiprocessing as mp
 import os
 import signal
 import time
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
 from typing import Any, Protocol
 
 from pipeline.errors import InputError
@@ -65,40 +67,76 @@ class InlineExecutor:
                 yield item, None, exc
 
 
+def _run_batch(fn: Callable[[Any], Any], batch: list[Any]) -> list[tuple[Any, BaseException | None, float]]:
+    """A local task: some runs, each one's (result, error, seconds)."""
+    out: list[tuple[Any, BaseException | None, float]] = []
+    for item in batch:
+        t0 = time.perf_counter()
+        try:
+            out.append((fn(item), None, time.perf_counter() - t0))
+        except Exception as exc:  # noqa: BLE001 - reported per run by the runner
+            out.append((None, exc, time.perf_counter() - t0))
+    return out
+
+
 class LocalExecutor:
     """A process pool over the local cores.
 
     Workers are forked after the parent has loaded the compiled kernels, so they start with
-    the machine code in memory instead of each loading numba's cache. At most ``2 * jobs``
-    runs are in flight, so an interrupted study has little work in the air.
+    the machine code in memory instead of each loading numba's cache. Runs go to the workers
+    in small batches (about ``target_s`` of work a task, sized from the run times measured so
+    far): a task costs the parent a few hundred microseconds of pickling and waking up, which
+    on 20 ms runs is several per cent of a core. At most ``2 * jobs`` tasks are in flight, so
+    an interrupted study has little work in the air.
     """
 
-    def __init__(self, jobs: int | None = None, initializer: Callable[[], None] | None = None):
+    def __init__(self, jobs: int | None = None, initializer: Callable[[], None] | None = None,
+                 target_s: float = 0.1):
         self.jobs = jobs or default_jobs()
         self.initializer = initializer
+        self.target_s = target_s
 
     def run(self, fn, items):
-        items = list(items)
+        from collections import deque
+
+        todo = deque(items)
         if self.initializer is not None:
             self.initializer()
         ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
         pool = ProcessPoolExecutor(max_workers=self.jobs, mp_context=ctx, initializer=_ignore_sigint)
-        pending: dict[Future, Any] = {}
-        it = iter(items)
+        sizer = BatchSizer(self.target_s)
+        pending: dict[Future, list[Any]] = {}
+
+        broken: list[BaseException] = []
+
+        def fill() -> None:
+            while todo and len(pending) < 2 * self.jobs and not broken:
+                n = min(sizer.size(len(todo), self.jobs), len(todo))
+                try:
+                    fut = pool.submit(_run_batch, fn, list(itertools.islice(todo, n)))
+                except BrokenProcessPool as exc:  # a worker died: the pool takes nothing more
+                    broken.append(exc)
+                    return
+                pending[fut] = [todo.popleft() for _ in range(n)]
+
         try:
-            for item in it:
-                pending[pool.submit(fn, item)] = item
-                if len(pending) >= 2 * self.jobs:
-                    break
+            fill()
             while pending:
                 done, _ = wait(pending, return_when=FIRST_COMPLETED)
+                finished: list[tuple[Any, Any, BaseException | None]] = []
                 for fut in done:
-                    item = pending.pop(fut)
-                    exc = fut.exception()
-                    yield item, (None if exc else fut.result()), exc
-                    nxt = next(it, None)
-                    if nxt is not None:
-                        pending[pool.submit(fn, nxt)] = nxt
+                    batch = pending.pop(fut)
+                    exc = fut.exception()  # the task itself failed: a worker died, or it did not pickle
+                    if exc is not None:
+                        finished.extend((item, None, exc) for item in batch)
+                        continue
+                    for item, (result, error, seconds) in zip(batch, fut.result()):
+                        sizer.observe(seconds)
+                        finished.append((item, result, error))
+                fill()  # before the caller writes these runs' rows: the workers are never idle
+                yield from finished
+            while broken and todo:  # never started: the runner reports each as failed
+                yield todo.popleft(), None, broken[0]
         finally:
             for fut in pending:
                 fut.cancel()
@@ -135,10 +173,16 @@ class BatchSizer:
         return max(1, min(round(self.target_s / mean), share))
 
 
+REPORT_EVERY_S = 0.25  # a Dask batch sends its finished runs' outcomes at most this often
+
+
 def _dask_batch(fn: Callable[[Any], Any], batch: list[tuple[int, Any]], queue_name: str, done_name: str) -> int:
-    """A Dask task: run a batch, putting each run's outcome on the client's queue as it finishes
-    (so results stream back run by run). A batch the scheduler re-runs (its worker died)
-    skips the runs the client already has, from the shared ``done`` variable."""
+    """A Dask task: run a batch, putting the finished runs' outcomes on the client's queue as it
+    goes, a group every REPORT_EVERY_S (so results stream back while the batch runs, and the
+    scheduler, which relays the queue, handles a message per group rather than per run). A
+    batch the scheduler re-runs (its worker died) skips the runs the client already has, from
+    the shared ``done`` variable; the runs of the group a dead worker had not sent are redone.
+    """
     import time as _time
 
     from distributed import Queue, Variable
@@ -149,6 +193,8 @@ def _dask_batch(fn: Callable[[Any], Any], batch: list[tuple[int, Any]], queue_na
     except Exception:  # noqa: BLE001 - no variable (an old client): nothing done
         done = set()
     ran = 0
+    group: list[tuple[int, Any, Exception | None, float]] = []
+    sent = _time.perf_counter()
     for index, item in batch:
         if index in done:
             continue
@@ -157,8 +203,14 @@ def _dask_batch(fn: Callable[[Any], Any], batch: list[tuple[int, Any]], queue_na
             outcome: tuple[Any, Exception | None] = (fn(item), None)
         except Exception as exc:  # noqa: BLE001 - reported per run by the runner
             outcome = (None, RunFailed(f"{type(exc).__name__}: {exc}"))
-        queue.put((index, outcome[0], outcome[1], _time.perf_counter() - t0))
+        now = _time.perf_counter()
+        group.append((index, outcome[0], outcome[1], now - t0))
         ran += 1
+        if now - sent >= REPORT_EVERY_S:
+            queue.put(group)
+            group, sent = [], now
+    if group:
+        queue.put(group)
     return ran
 
 
@@ -238,10 +290,10 @@ class DaskExecutor:
                     fut = client.submit(_dask_batch, fn, [(i, items[i]) for i in idx], queue.name, done_var.name,
                                         pure=False)
                     in_flight[fut] = idx
-                with contextlib.suppress(TimeoutError):  # nothing finished in 50 ms: read the queue anyway
-                    dask_wait(list(in_flight), timeout=0.05, return_when="FIRST_COMPLETED")
+                with contextlib.suppress(TimeoutError):  # no batch finished: read the queue anyway
+                    dask_wait(list(in_flight), timeout=REPORT_EVERY_S, return_when="FIRST_COMPLETED")
                 finished = [f for f in in_flight if f.done()]
-                for i, result, exc, seconds in queue.get(batch=True):
+                for i, result, exc, seconds in itertools.chain.from_iterable(queue.get(batch=True)):
                     if i in done:
                         continue  # reported twice: a batch re-run by the scheduler raced the variable
                     if exc is not None and not fail_or_retry(i, exc):

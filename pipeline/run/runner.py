@@ -9,10 +9,12 @@ Layout of ``runs/<study>/``::
     timings.parquet         compute time per run (wall clock: not part of the determinism)
     states/<run_id>.parquet the logged states of each run
     recordings/<run_id>.rrd the Rerun recording of each run (if recorded)
-    .checkpoints/<run_id>.json   a run's rows, written last: the run is finished iff it exists
+    .checkpoints/<session>.jsonl finished runs' rows, a line each (pipeline.run.checkpoints):
+                                 a run is finished iff a whole line holds it
 
-Every file is written under a temporary name and renamed, so an interrupted study (Ctrl-C or
-killed) leaves only whole files; running it again keeps the finished runs and redoes the rest.
+Every other file is written under a temporary name and renamed, so an interrupted study
+(Ctrl-C or killed) leaves only whole files; running it again keeps the finished runs and
+redoes the rest.
 """
 
 from __future__ import annotations
@@ -33,6 +35,7 @@ import pandas as pd
 from pipeline import io
 from pipeline.errors import InputError
 from pipeline.model.study import RunSpec, Study
+from pipeline.run.checkpoints import Checkpoints
 from pipeline.run.executors import Executor, InlineExecutor
 from pipeline.run.lock import writer_lock
 from pipeline.sinks import tables
@@ -120,23 +123,6 @@ def execute_run(task: tuple[RunSpec, Outputs]) -> dict[str, Any]:
     }
 
 
-def _checkpoint_path(out: Outputs, run_id: str) -> Path:
-    return out.checkpoints_dir / f"{run_id}.json"
-
-
-def _write_checkpoint(out: Outputs, fingerprint: str, record: dict[str, Any]) -> None:
-    blob = {"fingerprint": fingerprint, **record}
-    io.write_text(json.dumps(blob, allow_nan=True), _checkpoint_path(out, record["run"]["run_id"]))
-
-
-def _read_checkpoint(path: Path, fingerprint: str) -> dict[str, Any] | None:
-    try:
-        blob = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, ValueError):
-        return None  # unreadable: redo the run
-    return blob if blob.get("fingerprint") == fingerprint else None
-
-
 def prepare_directory(study: Study, out: Outputs, fresh: bool, fp: str | None = None) -> None:
     """Create or check the study directory; refuse to mix results of different studies."""
     d = out.directory
@@ -161,8 +147,9 @@ def prepare_directory(study: Study, out: Outputs, fresh: bool, fp: str | None = 
     d.mkdir(parents=True, exist_ok=True)
     io.clean_partial_files(d)
     if not meta.exists():
+        # compact: json's C encoder does not indent, and study.json holds every run's problem
         io.write_text(json.dumps({"format": FORMAT_VERSION, "fingerprint": fp, **study.resolved()},
-                                     indent=1), meta)
+                                 separators=(",", ":")), meta)
 
 
 def run_study(
@@ -188,18 +175,29 @@ def _run_study(study: Study, out: Outputs, executor: Executor, fresh: bool,
     prepare_directory(study, out, fresh, fp)
     # only the finished runs' ids are held: their rows are read back from the checkpoints
     # when the tables are built, chunk by chunk, so memory does not grow with the study
+    checkpoints = Checkpoints(out.checkpoints_dir, fp)
+    try:
+        return _run_with(study, out, executor, checkpoints, on_progress)
+    finally:
+        checkpoints.close()
+
+
+def _run_with(study: Study, out: Outputs, executor: Executor, checkpoints: Checkpoints,
+              on_progress: Callable[[str, dict[str, Any] | None, bool], None] | None) -> StudyOutcome:
+    def kept(run_id: str) -> bool:
+        """A run is reused if its rows and the per-run files this study writes all exist."""
+        return ((not out.states or (out.states_dir / f"{run_id}.parquet").exists())
+                and (not out.record or (out.recordings_dir / f"{run_id}.rrd").exists()))
+
+    ids = {spec.run_id for spec in study.runs}
     finished: set[str] = set()
-    todo: list[RunSpec] = []
-    for spec in study.runs:
-        rec = _read_checkpoint(_checkpoint_path(out, spec.run_id), fp)
-        have_states = not out.states or (out.states_dir / f"{spec.run_id}.parquet").exists()
-        have_rec = not out.record or (out.recordings_dir / f"{spec.run_id}.rrd").exists()
-        if rec is not None and have_states and have_rec:
-            finished.add(spec.run_id)
+    for rec in checkpoints.scan():  # one record at a time: a big study's rows are never all held
+        run_id = rec["run"]["run_id"]
+        if run_id in ids and kept(run_id):
+            finished.add(run_id)
             if on_progress:
-                on_progress(spec.run_id, rec["run"], True)
-        else:
-            todo.append(spec)
+                on_progress(run_id, rec["run"], True)
+    todo = [spec for spec in study.runs if spec.run_id not in finished]
     reused = len(finished)
     failed: list[tuple[str, str]] = []
     for (spec, _), rec, exc in executor.run(execute_run, [(s, out) for s in todo]):
@@ -210,15 +208,33 @@ def _run_study(study: Study, out: Outputs, executor: Executor, fresh: bool,
             continue
         for rel, content in rec.pop("files", {}).items():
             io.write_bytes(content, out.directory / rel)
-        _write_checkpoint(out, fp, rec)
+        checkpoints.append(rec)
         finished.add(spec.run_id)
         if on_progress:
             on_progress(spec.run_id, rec["run"], False)
-    runs = build_tables(study, out, finished, fp)
+    runs = build_tables(study, out, finished, checkpoints)
     return StudyOutcome(study, out.directory, runs, reused, len(todo) - len(failed), failed)
 
 
-TABLE_CHUNK = 2000  # runs per row group of the study tables (a study this size is one chunk)
+# The tables are built (and written, a row group each) a chunk of runs at a time, so memory does
+# not grow with the study: at most TABLE_CHUNK runs and about EVENT_CHUNK event rows a chunk
+# (read back as Python lists, 2000 runs of 300 events each took 500 MB). The paper study and
+# every study of a few hundred runs is one chunk.
+TABLE_CHUNK = 2000
+EVENT_CHUNK = 100_000
+
+
+def _chunks(order: list[str], checkpoints: Checkpoints) -> list[list[str]]:
+    chunks: list[list[str]] = [[]]
+    events = 0
+    for run_id in order:
+        rows = checkpoints.event_rows(run_id)
+        if chunks[-1] and (len(chunks[-1]) >= TABLE_CHUNK or events + rows > EVENT_CHUNK):
+            chunks.append([])
+            events = 0
+        chunks[-1].append(run_id)
+        events += rows
+    return chunks
 
 
 def _table_chunk(records: list[dict[str, Any]]) -> dict[str, pd.DataFrame]:
@@ -241,25 +257,25 @@ def _table_chunk(records: list[dict[str, Any]]) -> dict[str, pd.DataFrame]:
     }
 
 
-def build_tables(study: Study, out: Outputs, finished: set[str], fp: str) -> pd.DataFrame:
+def build_tables(study: Study, out: Outputs, finished: set[str], checkpoints: Checkpoints) -> pd.DataFrame:
     """Combine the finished runs' checkpoints, in study order, into the study's tables.
 
     Records are read back from the checkpoints (as a resumed run's would be: the same types
     either way, so resumed and uninterrupted studies give the same tables) and written
-    ``TABLE_CHUNK`` runs at a time; the runs table is returned whole (one row a run).
+    a chunk at a time (``_chunks``); the runs table is returned whole (one row a run).
     """
     order = [s.run_id for s in study.runs if s.run_id in finished]
     names = ("runs", "bodies", "events", "timings")
     writers = {name: io.ParquetAppender(out.directory / f"{name}.parquet") for name in names}
     runs: list[pd.DataFrame] = []
     try:
-        for start in range(0, max(1, len(order)), TABLE_CHUNK):
-            chunk = order[start:start + TABLE_CHUNK]
-            records = [_read_checkpoint(_checkpoint_path(out, rid), fp) for rid in chunk]
-            if any(r is None for r in records):
+        for chunk in _chunks(order, checkpoints):
+            try:
+                records = checkpoints.read(chunk)
+            except (OSError, KeyError) as exc:
                 raise InputError(f"{out.checkpoints_dir}: a checkpoint vanished while the tables were built "
-                                 "(another writer?); run the same command again")
-            frames = _table_chunk([r for r in records if r is not None])
+                                 f"({exc}); run the same command again") from None
+            frames = _table_chunk(records)
             for name in names:
                 writers[name].write(frames[name])
             runs.append(frames["runs"])
