@@ -1,0 +1,36 @@
+"""The console script leaves without the interpreter's teardown: nothing it prints or writes may be
+lost on the way, and exit statuses stay what each command decided."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+
+def cli(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "pipeline", *args], capture_output=True, text=True)
+
+
+def test_piped_output_arrives_whole_and_status_is_kept(tmp_path):
+    from pipeline.model.policies import POLICIES
+
+    r = cli("policies")
+    assert r.returncode == 0, r.stderr
+    text = " ".join(r.stdout.split())  # rich wraps long lines
+    assert all(f"{name}:" in text for name in POLICIES)
+    last = list(POLICIES.values())[-1]
+    assert text.endswith(" ".join(last.summary.split())[-30:])  # the very end arrived
+    bad = cli("simulate", "--study", "nope", "--out", str(tmp_path / "x"))
+    assert bad.returncode == 2 and bad.stderr.startswith("error: --study nope")
+    assert cli("--help").returncode == 0
+
+
+def test_a_study_written_by_the_console_script_is_whole(tmp_path):
+    out = tmp_path / "s"
+    r = cli("simulate", "--study", "smoke", "--out", str(out), "--no-record", "-q")
+    assert r.returncode == 0, r.stderr
+    import pandas as pd
+
+    runs = pd.read_parquet(out / "runs.parquet")
+    assert len(runs) == len(list((out / "states").glob("*.parquet"))) > 0
+    assert not [p for p in out.rglob("*.tmp")]
