@@ -9,10 +9,12 @@ whatever the page tries; the assertions check that the page's own policy refused
 
 from __future__ import annotations
 
+import contextlib
 import io
 import json
 import os
 import shutil
+import signal
 import socket
 import subprocess
 import sys
@@ -75,7 +77,7 @@ def test_view_web_renders_in_chromium_and_stays_on_this_machine(browser_tools, r
 
     port, web = free_port(), free_port()
     proc = subprocess.Popen([sys.executable, "-m", "pipeline", "view", str(recorded_run), "--web", "--port", str(port),
-                             "--web-port", str(web)], stderr=subprocess.PIPE, text=True)
+                             "--web-port", str(web)], stderr=subprocess.PIPE, text=True, start_new_session=True)
     driver = None
     try:
         line = proc.stderr.readline()
@@ -119,5 +121,12 @@ def test_view_web_renders_in_chromium_and_stays_on_this_machine(browser_tools, r
     finally:
         if driver is not None:
             driver.quit()
-        proc.kill()
-        proc.wait()
+        # Ctrl-C, as a user would (the command stops the viewer it started), then the whole group:
+        # a SIGKILL of the command alone left its rerun server running, spinning a core for the
+        # rest of the test session
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(timeout=30)
+        finally:
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(proc.pid, signal.SIGKILL)

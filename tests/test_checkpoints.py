@@ -25,17 +25,17 @@ def test_records_read_back_in_the_asked_order_across_sessions(tmp_path):
     b.close()
     assert [r["run"]["run_id"] for r in got] == ["r3", "r0", "r2"]
     assert got[1]["events"]["t"] == [0.0, 0.5] and got[0]["run"]["npl"] != got[0]["run"]["npl"]  # NaN kept
-    assert len(list(tmp_path.glob("*.jsonl"))) == 2  # one log per session
+    assert len(list(tmp_path.glob("*.msgpack"))) == 2  # one log per session
 
 
-def test_a_torn_last_line_and_another_fingerprint_are_not_finished(tmp_path):
+def test_a_torn_last_record_and_another_fingerprint_are_not_finished(tmp_path):
     a = Checkpoints(tmp_path, "fp")
     a.append(record("r0", 1.0))
     a.append(record("r1", 2.0))
     a.close()
-    log = next(tmp_path.glob("*.jsonl"))
+    log = next(tmp_path.glob("*.msgpack"))
     data = log.read_bytes()
-    log.write_bytes(data[: len(data) - 10])  # a kill in the middle of the second line
+    log.write_bytes(data[: len(data) - 10])  # a kill in the middle of the second record
     other = Checkpoints(tmp_path, "other")
     other.append(record("r2", 3.0))
     other.close()
@@ -44,7 +44,7 @@ def test_a_torn_last_line_and_another_fingerprint_are_not_finished(tmp_path):
     assert "r1" not in c and "r2" not in c
 
 
-def test_a_redone_run_is_read_from_its_newest_line(tmp_path):
+def test_a_redone_run_is_read_from_its_newest_record(tmp_path):
     a = Checkpoints(tmp_path, "fp")
     a.append(record("r0", 1.0))
     list(a.scan())

@@ -40,8 +40,13 @@ def main() -> None:  # pragma: no cover - the console script
     Tearing down numba, llvmlite, pandas and pyarrow costs about 0.3 s a command, a tenth of a
     short study. Every file the package writes is closed (and renamed) before its command
     returns, so after the exit handlers have run and the streams are flushed nothing is left
-    for the teardown to do. An exception other than an exit propagates as usual.
+    for the teardown to do. An exception other than an exit propagates as usual, and under a
+    profiler or a tracer (cProfile, coverage, a debugger) the exit is the normal one, so that
+    they can write their results.
     """
+    if sys.getprofile() is not None or sys.gettrace() is not None:
+        app()
+        return
     try:
         app()
         code: int | str | None = 0

@@ -1,43 +1,54 @@
 """A study directory's checkpoints: which runs are finished, and their rows.
 
-Each writer session appends one JSON line per finished run to its own log,
-``.checkpoints/<session>.jsonl``, and flushes it: the line is in the operating system's hands
-before the next run is reported, so a killed process keeps every run it reported, at the cost
-of one ``write`` a run (a file a run, written and renamed, cost a millisecond of the parent's
-time: a tenth of a short run). A run is finished iff a whole line with the study's fingerprint
-holds it; a line cut off by a kill does not parse and its run is simply redone. Sessions never
-share a log (the directory's writer lock allows one writer at a time, and every session starts
-a new file), so a torn line can only be the last of an old log.
+Each writer session appends one MessagePack record per finished run to its own log,
+``.checkpoints/<session>.msgpack``, and flushes it: the record is in the operating system's
+hands before the next run is reported, so a killed process keeps every run it reported, at the
+cost of one ``write`` a run. (A JSON file a run, written and renamed, cost the parent about a
+millisecond a run, up to several for runs with hundreds of events: as much as a short run.
+MessagePack gives back the same Python types as JSON did, NaN included, ten times faster.)
+A run is finished iff a whole record with the study's fingerprint holds it; a record cut off by
+a kill does not decode and its run is simply redone. Sessions never share a log (the
+directory's writer lock allows one writer at a time, and every session starts a new file), so
+a torn record can only be the last of an old log.
 """
 
 from __future__ import annotations
 
-import json
 import os
 import uuid
 from collections.abc import Iterator
 from pathlib import Path
 from typing import IO, Any
 
-SUFFIX = ".jsonl"
+import msgpack
+
+SUFFIX = ".msgpack"
 
 
-def _lines(path: Path) -> Iterator[tuple[int, bytes]]:
-    """(offset, line) of every newline-terminated line of one log."""
-    offset = 0
+def _records(path: Path) -> Iterator[tuple[int, int, dict[str, Any]]]:
+    """(offset, length, record) of every whole record of one log, up to the first that is not."""
     with open(path, "rb") as f:
-        for line in f:
-            if line.endswith(b"\n"):
-                yield offset, line
-            offset += len(line)
+        unpacker = msgpack.Unpacker(f, raw=False, strict_map_key=False)
+        offset = 0
+        while True:
+            try:
+                rec = next(unpacker)
+            except StopIteration:  # the end, or a record cut off by a kill
+                return
+            except (ValueError, msgpack.UnpackException):  # not ours, or damaged: keep what came before
+                return
+            end = unpacker.tell()
+            if isinstance(rec, dict):
+                yield offset, end - offset, rec
+            offset = end
 
 
-def _parse(line: bytes) -> dict[str, Any] | None:
+def _decode(blob: bytes) -> dict[str, Any] | None:
     try:
-        blob = json.loads(line)
-    except ValueError:
+        rec = msgpack.unpackb(blob, raw=False, strict_map_key=False)
+    except (ValueError, msgpack.UnpackException):
         return None
-    return blob if isinstance(blob, dict) else None
+    return rec if isinstance(rec, dict) else None
 
 
 def _event_rows(record: dict[str, Any]) -> int:
@@ -56,18 +67,17 @@ class Checkpoints:
         self._path: Path | None = None
 
     def scan(self) -> Iterator[dict[str, Any]]:
-        """Index every whole line under this fingerprint (the first one of a run wins) and yield
-        its record, log by log."""
+        """Index every whole record under this fingerprint (the first one of a run wins) and yield
+        it, log by log."""
         logs = sorted(self.directory.glob(f"*{SUFFIX}")) if self.directory.is_dir() else []
         for log in logs:
-            for offset, line in _lines(log):
-                rec = _parse(line)
-                if rec is None or rec.get("fingerprint") != self.fingerprint:
+            for offset, length, rec in _records(log):
+                if rec.get("fingerprint") != self.fingerprint:
                     continue
                 run_id = rec.get("run", {}).get("run_id")
                 if run_id is None or run_id in self._where:
                     continue
-                self._where[run_id] = (log, offset, len(line))
+                self._where[run_id] = (log, offset, length)
                 self._events[run_id] = _event_rows(rec)
                 yield rec
 
@@ -81,12 +91,12 @@ class Checkpoints:
             self._path = self.directory / f"{os.getpid()}-{uuid.uuid4().hex[:12]}{SUFFIX}"
             self._log = open(self._path, "ab")  # noqa: SIM115 - held for the session, closed in close()
         assert self._path is not None
-        line = json.dumps({"fingerprint": self.fingerprint, **record}, allow_nan=True).encode() + b"\n"
+        blob = msgpack.packb({"fingerprint": self.fingerprint, **record})
         offset = self._log.tell()
-        self._log.write(line)
+        self._log.write(blob)
         self._log.flush()
         run_id = record["run"]["run_id"]
-        self._where[run_id] = (self._path, offset, len(line))  # a redone run: its newest line
+        self._where[run_id] = (self._path, offset, len(blob))  # a redone run: its newest record
         self._events[run_id] = _event_rows(record)
 
     def event_rows(self, run_id: str) -> int:
@@ -107,7 +117,7 @@ class Checkpoints:
                 if f is None:
                     f = handles[path] = open(path, "rb")  # noqa: SIM115 - closed below
                 f.seek(offset)
-                rec = _parse(f.read(length))
+                rec = _decode(f.read(length))
                 if rec is None:
                     raise OSError(f"{path}: the checkpoint of {run_id} changed while the tables were built")
                 out.append(rec)
@@ -123,13 +133,10 @@ class Checkpoints:
 
 
 def checkpointed(directory: Path) -> list[str]:
-    """The run ids in a study directory's checkpoint logs (any fingerprint), for tests and tools
-    that watch a study being written."""
+    """The run ids in a study directory's checkpoint logs (any fingerprint, a redone run as often
+    as it was recorded), for tests and tools that watch a study being written."""
     d = directory / ".checkpoints"
     ids = []
     for log in sorted(d.glob(f"*{SUFFIX}")) if d.is_dir() else []:
-        for _, line in _lines(log):
-            rec = _parse(line)
-            if rec is not None and "run" in rec:
-                ids.append(rec["run"]["run_id"])
+        ids += [rec["run"]["run_id"] for _, _, rec in _records(log) if "run" in rec]
     return ids

@@ -9,8 +9,8 @@ Layout of ``runs/<study>/``::
     timings.parquet         compute time per run (wall clock: not part of the determinism)
     states/<run_id>.parquet the logged states of each run
     recordings/<run_id>.rrd the Rerun recording of each run (if recorded)
-    .checkpoints/<session>.jsonl finished runs' rows, a line each (pipeline.run.checkpoints):
-                                 a run is finished iff a whole line holds it
+    .checkpoints/<session>.msgpack  finished runs' rows, a record each (pipeline.run.checkpoints):
+                                    a run is finished iff a whole record holds it
 
 Every other file is written under a temporary name and renamed, so an interrupted study
 (Ctrl-C or killed) leaves only whole files; running it again keeps the finished runs and
