@@ -81,9 +81,13 @@ def sweep_study(
     width = len(str(len(points) - 1))
     for index, point in enumerate(points):
         label = ",".join(f"{key}={_label(v)}" for key, v in point.items())
+        # runs share their Params object (the study's): validate each point's once, not per run
+        at_point: dict[int, Params] = {}
         for r in st.runs:
-            runs.append(replace(r, run_id=f"p{index:0{width}d}-{r.run_id}", params=r.params.replace(**point),
-                                point=label))
+            params = at_point.get(id(r.params))
+            if params is None:
+                params = at_point[id(r.params)] = r.params.replace(**point)
+            runs.append(replace(r, run_id=f"p{index:0{width}d}-{r.run_id}", params=params, point=label))
     sweep_name = name or f"{st.name}-sweep"
     spec = {"sweep": {"study": st.spec, "grid": grid, "seeds": seeds, "set": overrides or {}}}
     return Study(sweep_name, f"{st.name} over {' x '.join(f'{k}({len(v)})' for k, v in grid.items())}",
