@@ -117,8 +117,11 @@ if planner in policies:
                 f"planner at fill {'/'.join(f'{f:g}' for f in fills)} (instances not proved infeasible): {k}/{n} "
                 f"= {k / n:.0%} (95 % CI {lo:.0%}-{hi:.0%}); target {need:.0%}: {verdict}.")
     n20 = pl[pl["n_parts"] == pl["n_parts"].max()]
-    statements.append(f"planner compute at N = {n20['n_parts'].max()}: mean {n20['compute_s'].mean():.2f} s, "
-                      f"max {n20['compute_s'].max():.2f} s a run (one core).")
+    cpu = ""
+    if "cpu_s" in n20 and n20["cpu_s"].notna().all():  # tables from before cpu_s was recorded have none
+        cpu = f"; CPU time mean {n20['cpu_s'].mean():.2f} s, max {n20['cpu_s'].max():.2f} s"
+    statements.append(f"planner compute at N = {n20['n_parts'].max()}: wall mean {n20['compute_s'].mean():.2f} s, "
+                      f"max {n20['compute_s'].max():.2f} s a run{cpu} (target: 10 s a run on one core).")
     proved = int((runs["feasibility"] == "infeasible").sum() / max(1, len(policies))) if "feasibility" in runs else 0
     statements.append(f"instances the feasibility check proves infeasible: {proved}.")
     # where the best reactive policy loses to the planner, and how those runs end

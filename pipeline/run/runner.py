@@ -6,7 +6,9 @@ Layout of ``runs/<study>/``::
     runs.parquet            one row per run            } built from the checkpoints, in study
     bodies.parquet          one row per run and body   } order, once every run is finished
     events.parquet          every switch event         }
-    timings.parquet         compute time per run (wall clock: not part of the determinism)
+    timings.parquet         compute time per run: compute_s (wall clock) and cpu_s (the run's
+                            CPU time, which does not grow when the machine is busy); not part
+                            of the determinism
     states/<run_id>.parquet the logged states of each run
     recordings/<run_id>.rrd the Rerun recording of each run (if recorded)
     .checkpoints/<session>.msgpack  finished runs' rows, a record each (pipeline.run.checkpoints):
@@ -105,9 +107,10 @@ def execute_run(task: tuple[RunSpec, Outputs]) -> dict[str, Any]:
             rec["files"] = {str(p.relative_to(scratch)): p.read_bytes()
                             for p in Path(scratch).rglob("*") if p.is_file()}
             return rec
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.thread_time()
     res = solve(spec.problem, spec.params)
     compute_s = time.perf_counter() - t0
+    cpu_s = time.thread_time() - c0  # this thread's CPU: what the run cost, however busy the machine
     if out.states:
         io.write_parquet(tables.states_frame(spec, res), out.states_dir / f"{spec.run_id}.parquet")
     if out.record or out.live:
@@ -120,6 +123,7 @@ def execute_run(task: tuple[RunSpec, Outputs]) -> dict[str, Any]:
         "bodies": tables.bodies_record(spec),
         "events": tables.events_record(spec, res),
         "compute_s": compute_s,
+        "cpu_s": cpu_s,
     }
 
 
@@ -253,7 +257,8 @@ def _table_chunk(records: list[dict[str, Any]]) -> dict[str, pd.DataFrame]:
         "bodies": concat("bodies"),
         "events": events,
         "timings": pd.DataFrame({"run_id": [r["run"]["run_id"] for r in records],
-                                 "compute_s": [r["compute_s"] for r in records]}),
+                                 "compute_s": [r["compute_s"] for r in records],
+                                 "cpu_s": [r["cpu_s"] for r in records]}),
     }
 
 
