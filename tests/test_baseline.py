@@ -234,3 +234,23 @@ def test_same_tables_twice_on_a_hard_instance():
     assert ra.keys() == rb.keys() and all(ra[k] == rb[k] or (ra[k] != ra[k] and rb[k] != rb[k]) for k in ra)
     assert tables.events_frame(spec, a).equals(tables.events_frame(spec, b))
     assert tables.states_frame(spec, a).equals(tables.states_frame(spec, b))
+
+
+def test_search_assembles_where_the_greedy_plan_gets_stuck():
+    """Issue 10: on this fill-0.20 instance the greedy plan gets stuck (a part it parked walls
+    another in); the search that runs on the remaining CPU time (backtracking over parkings)
+    assembles it, with a safe plan, within the move budget, and the same plan twice."""
+    from pipeline.baseline.planner import MOVES_PER_PART, _Planner
+    from pipeline.trajectory import Reason
+
+    spec = {r.run_id: r for r in load_study("hard").runs}["n08-d0.35-f0.200-compact-08"]
+    p = spec.problem
+    greedy = _Planner(p, spec.params, None, 36, 10.0)
+    _, end, _ = greedy._attempt(np.array(p.starts, dtype=float), np.array(p.robot_start, dtype=float), [])
+    assert end.reason == Reason.FIXED_POINT and end.failure.startswith("stuck: ")
+    res = plan(p, spec.params)
+    assert res.success, res.failure
+    assert res.switches <= MOVES_PER_PART * p.n_parts
+    check_plan(p, res, spec.params)
+    again = plan(p, spec.params)
+    assert np.array_equal(res.trace, again.trace) and np.array_equal(res.events, again.events)

@@ -29,11 +29,25 @@ state it leaves (parts reachable, goals freed: it must improve, so the plan cann
 two buffer moves and the placement. Searches run on a coarse grid first (at most
 GRID_NODES nodes) and on the fine one only when the coarse one finds nothing.
 
+That greedy plan comes first, and it is kept whenever it assembles (so its plans, the paper
+study's included, do not depend on what follows). Most greedy failures at high fill are dead
+ends it made itself: a part parked where it walls itself or another part in, or an order that
+closes a pocket too early. So when it gets stuck, or spends its moves, with CPU time left, a
+search runs on that time (``_Planner._search``): the greedy plan continued with looser rules
+(a part parked more often, parked on a goal still to be filled), then backtracking over the
+parkings (the last parking of a part still left taken back and its spot banned), then restarts
+in perturbed dependency orders. It is deterministic, and gives up a step after a fixed amount
+of grid work rather than a time, so only the time limit can make two runs differ. Both skip
+work whose result is known (same plans, less time): a tow search whose ends lie in different
+components of the pair's free grid, the other grasps of a placement that walls a part in
+(which does not depend on the grasp); node distances and connectivity are cached per state.
+
 If nothing helps, or the move budget (``4 N``) or the time limit (CPU time) is spent, the
 planner gives up and says why (``RunResult.failure``, the runs table's ``failure_reason``):
 ``stuck: no part can move (...)`` with, for each part left, whether the robot cannot reach
 it, its goal is occupied or no tow fits (one survey event per part, ``mate_blocked`` /
-``move_blocked``, before the final ``fixed_point`` / ``critical_point``); ``budget: moves``
+``move_blocked``, before the final ``fixed_point`` / ``critical_point``; the greedy plan's,
+with ``; search: no plan ...`` after it when the search found none either); ``budget: moves``
 (``switch_budget``); ``budget: time`` (``step_budget``, the planner's compute budget). An
 instance the feasibility check proves infeasible is not searched: ``infeasible: <check>``
 (final event ``fixed_point`` / ``clearance``). Runs are deterministic unless the time limit
@@ -73,10 +87,17 @@ FINE_RESOLUTION = 0.5  # grid spacing where it matters (narrow passages, tight g
 GRID_NODES = 26_000  # the coarse grid's node count, at most: the paper's 80 x 80 box stays on the fine 0.5 grid
 RELOCATE_SPOTS = 6  # buffer spots scored per part and strictness level when relocating
 RELOCATE_TRIES = 6  # best relocations tried for a placement right after
+SEARCH_BUFFERS_PER_PART = 4  # the search's looser buffer limit (see _search)
+SEARCH_STEP_WORK = 60  # the search gives up a step after settling this many grids' worth of nodes
+SEARCH_RESTARTS = 1000  # restarts of the search at most (the time limit ends it first)
 
 
 class _OutOfTime(Exception):
     pass
+
+
+class _StepTooLong(Exception):
+    """The search's work limit for one step is spent (see _search)."""
 
 
 @dataclass(frozen=True)
@@ -146,17 +167,30 @@ class _Planner:
         self.deadline = time.process_time() + time_limit  # CPU time: the limit holds on a busy machine
         self.buffered = np.zeros(self.n, dtype=int)
         self.strict = True  # refuse placements that wall a part in (see _escape)
+        self.buffer_cap = BUFFERS_PER_PART
+        self.relaxed = False  # the search's looser rules (see _search)
+        self.step_stop: int | None = None  # the search's work limit for the current step (evaluations)
+        self.bans: list[tuple[int, np.ndarray]] = []  # (part, spot) parkings the search refuses
+        self.history: list[tuple[np.ndarray, np.ndarray, np.ndarray, int, list[Move]]] = []  # see _attempt
+        self.rng: np.random.Generator | None = None  # set by the search: perturbs the order (see _search)
         self.peels: dict[bytes, bool] = {}  # placed parts -> whether the rest can still be peeled
+        self.connected: dict[tuple[int, int, bytes], bool] = {}  # see _connected
+        self.node_dists: dict[tuple[int, bytes], np.ndarray] = {}  # see _node_dist
 
     # ------------------------------------------------------------------ helpers
 
     def _tick(self) -> None:
         if time.process_time() > self.deadline:
             raise _OutOfTime
+        if self.step_stop is not None and self.evaluations > self.step_stop:
+            raise _StepTooLong
 
     def _others(self, P: np.ndarray, m: int) -> tuple[np.ndarray, np.ndarray]:
         keep = np.arange(self.n) != m
         return P[keep], self.R[keep]
+
+    def _placed(self, P: np.ndarray) -> np.ndarray:
+        return np.all(P == self.G, axis=1)
 
     def remaining(self, P: np.ndarray) -> list[int]:
         """The parts not yet exactly at their goals (placements are exact)."""
@@ -259,8 +293,11 @@ class _Planner:
                 return None
             # only the winner is checked for shutting the robot in (a search of its own)
             _, o, node = cands[best[1]]
-            after = self._escape(P, m, dest, o, f)
+            after = self._escape(P, m, dest, o, f, walls=False)
             if after is not None:
+                # walling a part in does not depend on the grasp: if this one does, all do
+                if self._walls_in(P, m, dest):
+                    return None
                 break
             refused.add(best[1])
         tow = tows[best[1]][1]
@@ -296,13 +333,21 @@ class _Planner:
 
         free = self.grid.free(pair, C, RC, self.eps)
         src = self.grid.connect(P[m], free, vis)
-        if not src[0].size:
+        if not src[0].size or not self._linked(free, src[0], dest):
             return None
         s = self.grid.search(free, src, limit)
         dist, node = self.grid.reach(s, dest[None], free, vis)
         if not math.isfinite(dist[0]):
             return None
         return shortcut(np.vstack([P[m], self.grid.path(s, int(node[0])), dest]), vis)
+
+    def _linked(self, free: np.ndarray, src: np.ndarray, dest: np.ndarray) -> bool:
+        """Whether some source node and some free node near ``dest`` (where a search's last leg
+        may start) are in one 8-connected component of the free nodes: a search that cannot
+        succeed is not run (labelling costs a tenth of a search)."""
+        lab = label(free.reshape(self.grid.ny, self.grid.nx), structure=np.ones((3, 3), dtype=int))[0].ravel()
+        end = lab[self.grid.near(dest, 3.0 * self.grid.res)]
+        return bool(np.intersect1d(lab[src], end[end > 0]).size)
 
     def _reachable(self, f: _Field, i: int) -> bool:
         """Whether the robot's field reaches the grid ring around part i (cheap, approximate)."""
@@ -311,12 +356,14 @@ class _Planner:
             f.reach[i] = bool(np.isfinite(f.search.dist[idx]).any())
         return f.reach[i]
 
-    def _escape(self, P: np.ndarray, m: int, dest: np.ndarray, o: np.ndarray, f: _Field) -> _Field | None:
+    def _escape(self, P: np.ndarray, m: int, dest: np.ndarray, o: np.ndarray, f: _Field,
+                walls: bool = True) -> _Field | None:
         """The robot's field after the move, or None if the move would shut the robot in.
 
         Placing a part can close the pocket the robot towed it from (or wedge the robot
         between the part and a wall off the grid): refuse moves after which some part still
-        to be moved, reachable before, is no longer reachable.
+        to be moved, reachable before, is no longer reachable. With ``walls``, also refuse
+        it if it walls a part off its goal (``_walls_in``).
         """
         P2 = P.copy()
         P2[m] = dest
@@ -324,16 +371,30 @@ class _Planner:
         f2 = self.robot_field(P2, dest + o)
         if not all(self._reachable(f2, i) for i in need):
             return None
-        # nor wall a part still to be placed off its goal (its own disk, no robot: a cheap
-        # necessary condition, by connected components of its free grid nodes)
-        for i in self.remaining(P2) if self.strict else []:
-            if i != m and self._connected(P, i) and not self._connected(P2, i):
-                return None
-        return f2
+        return None if walls and self._walls_in(P, m, dest) else f2
+
+    def _walls_in(self, P: np.ndarray, m: int, dest: np.ndarray) -> bool:
+        """Whether moving part m to ``dest`` walls a part still to be placed off its goal (its
+        own disk, no robot: a cheap necessary condition, by connected components of its free
+        grid nodes); never when placements need not be strict."""
+        if not self.strict:
+            return False
+        P2 = P.copy()
+        P2[m] = dest
+        return any(i != m and self._connected(P, i) and not self._connected(P2, i) for i in self.remaining(P2))
 
     def _connected(self, P: np.ndarray, i: int) -> bool:
         """Whether part i's disk alone could still slide from where it is to its goal: some
-        free node near each in one 8-connected component of its free grid nodes."""
+        free node near each in one 8-connected component of its free grid nodes (cached per
+        state: a pure function of the positions)."""
+        key = (id(self.grid), i, P.tobytes())
+        if key not in self.connected:
+            if len(self.connected) > 20_000:
+                self.connected.clear()
+            self.connected[key] = self._components(P, i)
+        return self.connected[key]
+
+    def _components(self, P: np.ndarray, i: int) -> bool:
         C, RC = self._others(P, i)
         free = self.grid.free(Body([[0.0, 0.0]], [self.R[i]]), C, RC, self.eps).reshape(self.grid.ny, self.grid.nx)
         labels, _ = label(free, structure=np.ones((3, 3), dtype=int))
@@ -356,6 +417,9 @@ class _Planner:
         w += (point_segment_distance(Gr, Pr, Gr) < rad).T  # u, once placed, would sit on v's corridor
         np.fill_diagonal(w, 0.0)
         key = np.linalg.norm(Pr - r, axis=1) + np.linalg.norm(Pr - Gr, axis=1)
+        if self.rng is not None:  # a restart of the search: another order near the greedy one
+            w = w * self.rng.uniform(0.5, 1.5, w.shape)
+            key = key * self.rng.uniform(0.5, 1.5, key.shape)
         left = np.ones(len(rem), dtype=bool)
         out = []
         while left.any():
@@ -391,6 +455,24 @@ class _Planner:
             scored.append((cls, dg, k))
         return [k for _, _, k in sorted(scored)[:BLOCKERS_PER_PART]]
 
+    def _node_dist(self, p: np.ndarray) -> np.ndarray:
+        """Distance from every grid node to point p (cached: buffer masks ask for goals often)."""
+        key = (id(self.grid), p.tobytes())
+        if key not in self.node_dists:
+            if len(self.node_dists) > 400:
+                self.node_dists.clear()
+            self.node_dists[key] = np.linalg.norm(self.grid.nodes - p, axis=1)
+        return self.node_dists[key]
+
+    def _node_seg_dist(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        """Distance from every grid node to segment a-b (cached like _node_dist)."""
+        key = (id(self.grid), a.tobytes() + b.tobytes())
+        if key not in self.node_dists:
+            if len(self.node_dists) > 400:
+                self.node_dists.clear()
+            self.node_dists[key] = point_segment_distance(self.grid.nodes, a, b)[:, 0]
+        return self.node_dists[key]
+
     def _spot_masks(self, P: np.ndarray, k: int, j: int) -> list[np.ndarray]:
         """Acceptable buffer centres for part k (on the grid nodes), strictest first.
 
@@ -407,13 +489,13 @@ class _Planner:
         def off_goals(extra: float) -> np.ndarray:
             ok = np.ones(len(c), dtype=bool)
             for i in rem + ([] if k == j else [k]):
-                ok &= np.linalg.norm(c - self.G[i], axis=1) > self.R[k] + self.R[i] + extra
+                ok &= self._node_dist(self.G[i]) > self.R[k] + self.R[i] + extra
             return ok
 
         def off_corridors(extra: float) -> np.ndarray:
             ok = np.ones(len(c), dtype=bool)
             for i in rem:
-                seg = point_segment_distance(c, P[i], self.G[i])[:, 0]
+                seg = self._node_seg_dist(P[i], self.G[i])
                 ok &= seg > self.R[k] + self.R[i] + (extra if i == j else 0.0)
             return ok
 
@@ -424,7 +506,7 @@ class _Planner:
                 gap = np.minimum(gap, np.linalg.norm(c - cc, axis=1) - rc - self.R[k])
             open_ = gap > room + 4 * self.eps
             return [open_ & off_goals(room) & off_corridors(0.0), open_ & off_goals(0.0), open_]
-        near_j = np.linalg.norm(c - self.G[j], axis=1) - self.R[k] - self.R[j]
+        near_j = self._node_dist(self.G[j]) - self.R[k] - self.R[j]
         strict = off_goals(room) & off_corridors(room)
         medium = off_goals(0.0) & off_corridors(0.0) & (near_j > room)
         weak = off_goals(0.0) & (near_j > self.robot_radius)
@@ -451,6 +533,15 @@ class _Planner:
         f.tows[k] = out
         return out
 
+    def _unbanned(self, k: int) -> np.ndarray:
+        """Grid nodes part k may be parked on: away from the spots the search banned for it
+        (parking it there led to a dead end, see _search); everywhere in the greedy plan."""
+        ok = np.ones(self.grid.n, dtype=bool)
+        for i, spot in self.bans:
+            if i == k:
+                ok &= np.linalg.norm(self.grid.nodes - spot, axis=1) >= 2 * self.R[k]
+        return ok
+
     def _clear_check(self, pair: Body, C: np.ndarray, RC: np.ndarray) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
         """Whether ``pair`` sweeps clear between reference points a and b (for grid searches)."""
         return lambda a, b: pair.clear(a, b, C, RC, self.box, self.eps)
@@ -461,7 +552,9 @@ class _Planner:
         moves = []
         fields = self._tow_fields(P, k, f)
         seen: set[int] = set()
+        allowed = self._unbanned(k)
         for mask in self._spot_masks(P, k, j):
+            mask = mask & allowed
             found = []
             for travel, o, node, s in fields:
                 dist = np.where(mask, s.dist[: self.grid.n], np.inf)
@@ -507,7 +600,7 @@ class _Planner:
         if depth > 1 or used:
             ks = ks[:3]
         for k in ks:
-            if self.buffered[k] + used.count(k) >= BUFFERS_PER_PART:
+            if self.buffered[k] + used.count(k) >= self.buffer_cap:
                 continue
             for bm in self.buffer_moves(P, k, j, f, per_level=1 if used else 2):
                 self._tick()
@@ -548,7 +641,7 @@ class _Planner:
         near = np.linalg.norm(pts - self.grid.nodes[picked[0]], axis=1)
         while len(picked) < RELOCATE_SPOTS:
             i = int(np.argmax(near))
-            if near[i] < 2 * self.R[k]:
+            if near[i] < (1.0 if self.relaxed else 2.0) * self.R[k]:  # the search: shorter moves too
                 break
             picked.append(int(ok[i]))
             near = np.minimum(near, np.linalg.norm(pts - pts[i], axis=1))
@@ -562,7 +655,8 @@ class _Planner:
         for i in rem:
             if i != k:
                 d = np.minimum(d, np.linalg.norm(c - self.G[i], axis=1) - self.R[k] - self.R[i])
-        return [d > 2 * self.robot_radius, d > self.eps]
+        levels = [d > 2 * self.robot_radius, d > self.eps]
+        return [*levels, np.ones(len(c), dtype=bool)] if self.relaxed else levels  # the search: on a goal too
 
     def relocate(self, P: np.ndarray, f: _Field, rem: list[int]) -> list[Move] | None:
         """A buffer move of a part the robot reaches that opens the way: to a spot off the
@@ -574,7 +668,7 @@ class _Planner:
         base = self._score(P, f, rem)
         found = []  # (score, cost, k, spot, field)
         for k in rem:
-            if self.buffered[k] >= BUFFERS_PER_PART or not self._reachable(f, k):
+            if self.buffered[k] >= self.buffer_cap or not self._reachable(f, k):
                 continue
             fields = self._tow_fields(P, k, f)
             if not fields:
@@ -583,8 +677,9 @@ class _Planner:
             which = np.argmin(cost, axis=0)
             D = cost[which, np.arange(self.grid.n)]
             spots: list[int] = []
+            allowed = self._unbanned(k)
             for mask in self._off_goals(P, k, rem):
-                spots += [x for x in self._spread_spots(D, mask, k) if x not in spots]
+                spots += [x for x in self._spread_spots(D, mask & allowed, k) if x not in spots]
             for spot in spots:
                 self._tick()
                 tr, o, node, srch = fields[int(which[spot])]
@@ -625,7 +720,7 @@ class _Planner:
         """
         n = self.grid.n
         for j in order:
-            if self.buffered[j] >= BUFFERS_PER_PART or not self._reachable(f, j) or not self._goal_free(P, j):
+            if self.buffered[j] >= self.buffer_cap or not self._reachable(f, j) or not self._goal_free(P, j):
                 continue
             if not self._peel_ok(P, j):
                 continue
@@ -652,6 +747,8 @@ class _Planner:
                     if math.isfinite(tot[q]):
                         found.append((float(tot[q]), q, k, o2, back))
             found.sort(key=lambda x: x[0])
+            allowed = self._unbanned(j)
+            found = [x for x in found if allowed[x[1]]]
             for _, q, k, o2, back in found[:RELOCATE_TRIES]:
                 self._tick()
                 _, o1, node, s1 = fwd[k]
@@ -737,10 +834,99 @@ class _Planner:
         return sum(g.evaluations for g in self.grids)
 
     def solve(self) -> tuple[list[Move], _End]:
-        """Plan until every part is at its goal, or give up; returns (moves, how it ended)."""
+        """Plan until every part is at its goal, or give up; returns (moves, how it ended).
+
+        The greedy plan first; if it gets stuck (or spends its moves) with CPU time left, the
+        search (``_search``) tries to do better, and the greedy plan's end is reported when it
+        does not assemble either.
+        """
         P = np.array(self.pb.starts, dtype=np.float64)
         r = np.array(self.pb.robot_start, dtype=np.float64)
-        moves: list[Move] = []
+        moves, end, state = self._attempt(P, r, [])
+        if end.reason in (Reason.ASSEMBLED, Reason.STEP_BUDGET):
+            return moves, end
+        found, why = self._search(moves, state)
+        if found is not None:
+            return found, _End(Reason.ASSEMBLED)
+        return moves, _End(end.reason, end.cause, f"{end.failure}; search: {why}", end.blocked)
+
+    def _search(self, moves: list[Move],
+                state: tuple[np.ndarray, np.ndarray, np.ndarray]) -> tuple[list[Move] | None, str]:
+        """What runs when the greedy plan fails with CPU time left: (an assembling plan or
+        None, how the search ended).
+
+        The greedy plan is first continued from where it stuck with looser rules (a part may
+        be parked more often, relocations may also park a part on a goal still to be filled
+        and move it less far). Then backtracking over the parkings: take back the last step
+        that parked a part still left (the usual dead end: a part parked where it walls
+        itself or another in), ban that spot for that part, and go on greedily from the state
+        before it. When every parking is banned, start again from the start in another
+        dependency order (edge weights and keys scaled at random, a fixed seed per restart).
+        Each step of the search may settle at most SEARCH_STEP_WORK grids' worth of nodes (a
+        step that fails costs several times one that succeeds), and a plan that takes a part
+        off its goal only to come back to parts placed before is cut (``_circles``). All of
+        it is deterministic; only the time limit ends it early.
+        """
+        self.buffer_cap = SEARCH_BUFFERS_PER_PART
+        self.relaxed = True
+        try:
+            P, r, buffered = state
+            self.buffered = buffered.copy()
+            out, end, (P, _, _) = self._attempt(P, r, list(moves))
+            seed = tries = 0
+            for _ in range(SEARCH_RESTARTS):
+                if end.reason == Reason.ASSEMBLED:
+                    return out, ""
+                if end.reason == Reason.STEP_BUDGET:
+                    return None, f"no plan in the time left ({tries} tries)"
+                tries += 1
+                t = self._backtrack_point(self.remaining(P))
+                if t is None:  # every parking tried: start again, in another order
+                    seed += 1
+                    self.rng = np.random.default_rng(seed)
+                    self.bans, self.history = [], []
+                    self.buffered = np.zeros(self.n, dtype=int)
+                    P = np.array(self.pb.starts, dtype=np.float64)
+                    r = np.array(self.pb.robot_start, dtype=np.float64)
+                    out, end, (P, _, _) = self._attempt(P, r, [])
+                    continue
+                P, r, buffered, n_moves, _ = self.history[t]
+                del self.history[t:]
+                self.buffered = buffered.copy()
+                out, end, (P, _, _) = self._attempt(P.copy(), r.copy(), out[:n_moves])
+        finally:
+            self.buffer_cap = BUFFERS_PER_PART
+            self.relaxed = False
+            self.bans = []
+            self.rng = None
+        return None, f"no plan ({tries} tries)"
+
+    def _circles(self, step: list[Move], P: np.ndarray) -> bool:
+        """Whether the search goes round in circles: the step took a part off its goal, and
+        the same parts are placed as before an earlier step of this plan."""
+        before = self.history[-1][0]
+        if not any(mv.buffer and np.array_equal(before[mv.part], self.G[mv.part]) for mv in step):
+            return False
+        return any(np.array_equal(self._placed(P), self._placed(h[0])) for h in self.history)
+
+    def _backtrack_point(self, left: list[int]) -> int | None:
+        """The step of the plan so far to take back: the last one that parked a part still
+        left (else any part) on a spot not yet banned; that (part, spot) is banned from now
+        on. None when every parking is banned."""
+        for pool in (set(left), set(range(self.n))):
+            for t in range(len(self.history) - 1, -1, -1):
+                for mv in self.history[t][4]:
+                    if mv.buffer and mv.part in pool:
+                        spot = mv.tow[-1]
+                        if all(i != mv.part or np.linalg.norm(sp - spot) >= 2 * self.R[i] for i, sp in self.bans):
+                            self.bans.append((mv.part, spot.copy()))
+                            return t
+        return None
+
+    def _attempt(self, P: np.ndarray, r: np.ndarray,
+                 moves: list[Move]) -> tuple[list[Move], _End, tuple[np.ndarray, np.ndarray, np.ndarray]]:
+        """The greedy loop from state (P, r) after ``moves``: (moves, how it ended, the final
+        state (P, r, buffer counts)). Time running out ends it with ``budget: time``."""
         budget = MOVES_PER_PART * self.n
         after: tuple[Grid, _Field] | None = None  # the robot's field after the last move
         grids = self.grids
@@ -749,33 +935,48 @@ class _Planner:
             while True:
                 rem = self.remaining(P)
                 if not rem:
-                    return moves, _End(Reason.ASSEMBLED)
+                    return moves, _End(Reason.ASSEMBLED), (P, r, self.buffered)
                 if len(moves) >= budget:
                     return moves, _End(Reason.SWITCH_BUDGET, Cause.NONE,
-                                       f"budget: moves ({budget} spent, parts {_listed(rem)} off goal)")
+                                       f"budget: moves ({budget} spent, parts {_listed(rem)} off goal)"), \
+                        (P, r, self.buffered)
                 self._tick()
                 order = self.order(P, r, rem)
                 step = None
-                # a placement on the coarse grid, then on the fine one; only then buffer moves
-                # (coarse, then fine): the fine grid is for narrow passages, it costs 4x
-                for phase in ("place", "unblock"):
-                    for g in grids:
-                        self.grid = g
-                        f = after[1] if after is not None and after[0] is g else self.robot_field(P, r)
-                        if phase == "place":
-                            step = self._place(P, order, f)
-                        else:
-                            step = (self.unblock(P, order, f) or self.regrasp(P, f, order)
-                                    or self.relocate(P, f, rem) or self.unblock(P, order, f, depth=2))
+                if self.relaxed:
+                    self.step_stop = self.evaluations + SEARCH_STEP_WORK * self.grids[-1].n
+                try:
+                    # a placement on the coarse grid, then on the fine one; only then buffer moves
+                    # (coarse, then fine): the fine grid is for narrow passages, it costs 4x
+                    for phase in ("place", "unblock"):
+                        for g in grids:
+                            self.grid = g
+                            f = after[1] if after is not None and after[0] is g else self.robot_field(P, r)
+                            if phase == "place":
+                                step = self._place(P, order, f)
+                            else:
+                                step = (self.unblock(P, order, f) or self.regrasp(P, f, order)
+                                        or self.relocate(P, f, rem) or self.unblock(P, order, f, depth=2))
+                            if step is not None:
+                                break
                         if step is not None:
                             break
-                    if step is not None:
-                        break
+                except _StepTooLong:
+                    self.strict = True
+                    return moves, _End(Reason.FIXED_POINT, Cause.CRITICAL, "stuck: step too long"), \
+                        (P, r, self.buffered)
+                finally:
+                    self.step_stop = None
                 after = None
+                if step is None and self.relaxed:  # the search needs no survey
+                    return moves, _End(Reason.FIXED_POINT, Cause.CRITICAL, "stuck"), (P, r, self.buffered)
                 if step is None:
-                    self.deadline = math.inf  # the survey is cheap and must finish
+                    deadline, self.deadline = self.deadline, math.inf  # the survey is cheap and must finish
                     assert f is not None
-                    return moves, self.diagnose(P, f)
+                    end = self.diagnose(P, f)
+                    self.deadline = deadline
+                    return moves, end, (P, r, self.buffered)
+                self.history.append((P.copy(), r.copy(), self.buffered.copy(), len(moves), step))
                 for mv in step[: budget - len(moves)]:
                     if mv.buffer:
                         self.buffered[mv.part] += 1
@@ -783,10 +984,12 @@ class _Planner:
                     r = mv.tow[-1] + mv.offset
                     moves.append(mv)
                     after = None if mv.after is None else (self.grid, mv.after)
+                if self.relaxed and self._circles(step, P):
+                    return moves, _End(Reason.FIXED_POINT, Cause.CRITICAL, "stuck: cycle"), (P, r, self.buffered)
         except _OutOfTime:
             left = _listed(self.remaining(P))
             why = f"budget: time ({self.time_limit:g} s spent, parts {left} off goal)"
-            return moves, _End(Reason.STEP_BUDGET, Cause.NONE, why)
+            return moves, _End(Reason.STEP_BUDGET, Cause.NONE, why), (P, r, self.buffered)
 
 
 def _listed(parts: list[int]) -> str:
