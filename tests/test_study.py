@@ -98,3 +98,22 @@ def test_tables_written_in_several_chunks_hold_the_same_rows(tmp_path, warm, mon
         a = pd.read_parquet(tmp_path / "one" / f"{name}.parquet")
         b = pd.read_parquet(tmp_path / "many" / f"{name}.parquet")
         pd.testing.assert_frame_equal(a, b)
+
+
+def test_the_paper_goal_scales_known_in_advance_are_brentqs_own(monkeypatch):
+    """paper.KNOWN_SCALES spares every paper command the import of scipy.optimize: each entry must
+    be exactly the root brentq finds, and every goal of the paper study must find its entry."""
+    import pipeline.model.paper as paper
+
+    known = load_study("paper")
+    monkeypatch.setattr(paper, "KNOWN_SCALES", {})
+    solved = load_study("paper")
+    for a, b in zip(known.runs, solved.runs):
+        assert np.array_equal(a.problem.goals, b.problem.goals)
+        assert np.array_equal(a.problem.starts, b.problem.starts)
+    monkeypatch.undo()
+    hits = []
+    orig = paper._scale_key
+    monkeypatch.setattr(paper, "_scale_key", lambda *a: hits.append(orig(*a) in paper.KNOWN_SCALES) or orig(*a))
+    load_study("paper")
+    assert hits and all(hits), "a paper goal misses KNOWN_SCALES: refresh it (see its comment)"
