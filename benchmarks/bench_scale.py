@@ -167,6 +167,13 @@ def main() -> None:
                 p.kill()
                 p.wait()
             shutil.rmtree(tmp, ignore_errors=True)
+    lines += ["## Before", "",
+              "- Issue 12's own figures: efficiency 0.46 on the 600-run sweep, Dask 1.48x the local pool.",
+              "- This script at 163fc65 (2026-12-15 06:00, a JSON file per checkpoint, a task a run in the local pool, "
+              "a queue message a run): efficiency 0.63 (8.98 s wall, 11.35 s of runs), Dask 1.21x; the 10 500-run "
+              "sweep at 42.2 runs/s with a client peak of 914 MB (with a CI run sharing the cores).",
+              "- Efficiency falls when runs get faster: the fixed cost of a command stays, and on this VM a run's "
+              "speed depends on what the other core does (12.4 ms a run here, 19 ms at 06:00).", ""]
     (HERE / "scale.md").write_text("\n".join(lines) + "\n")
     print(f"written {HERE / 'scale.md'}")
 
