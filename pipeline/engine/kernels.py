@@ -142,7 +142,7 @@ def wall_barrier(
     return v, -1.0 / w0 + 1.0 / w1, -1.0 / w2 + 1.0 / w3
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def selection_scores(
     P: np.ndarray, G: np.ndarray, R: np.ndarray, k1: float, scores: np.ndarray
 ) -> float:
@@ -176,7 +176,7 @@ def selection_scores(
     return k1 * math.log(gam) - logbeta
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def mate_potential(
     rx: float,
     ry: float,
@@ -216,7 +216,7 @@ def mate_potential(
     return F + wv
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def move_potential(
     rx: float,
     ry: float,
@@ -318,7 +318,7 @@ def move_potential(
     return F
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def point_potential(
     rx: float,
     ry: float,
@@ -385,7 +385,7 @@ def disk_clearance(
     return c
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def min_clearance(rx: float, ry: float, rho_r: float, P: np.ndarray, R: np.ndarray,
                   mated: int, box: np.ndarray) -> float:
     """The safety margin of a state: min gap over part pairs, robot-part pairs (except the
@@ -403,7 +403,7 @@ def min_clearance(rx: float, ry: float, rho_r: float, P: np.ndarray, R: np.ndarr
     return c
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def assembly_error(P: np.ndarray, G: np.ndarray) -> float:
     """|b - d| in R^{2N}: the paper's positioning inaccuracy pi."""
     s = 0.0
@@ -414,7 +414,7 @@ def assembly_error(P: np.ndarray, G: np.ndarray) -> float:
     return math.sqrt(s)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def max_part_error(P: np.ndarray, G: np.ndarray) -> float:
     e = 0.0
     for i in range(P.shape[0]):
@@ -429,7 +429,7 @@ def max_part_error(P: np.ndarray, G: np.ndarray) -> float:
 # --------------------------------------------------------------------------------------
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _grow(buf: np.ndarray, n: int) -> np.ndarray:
     if n < buf.shape[0]:
         return buf
@@ -438,7 +438,7 @@ def _grow(buf: np.ndarray, n: int) -> np.ndarray:
     return new
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _log_state(buf, n, step, t, mode, active, rx, ry, P, F, clear):
     buf = _grow(buf, n)
     buf[n, 0] = step
@@ -457,7 +457,7 @@ def _log_state(buf, n, step, t, mode, active, rx, ry, P, F, clear):
     return buf, n + 1
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _log_event(buf, n, step, t, frm, to, part, reason, cause):
     buf = _grow(buf, n)
     buf[n, 0] = step
@@ -537,7 +537,7 @@ def _direction(mode, x, cg, m, P, G, R, rho_r, k2, k3, box, variant, grad, d):
     return F, True
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _segment(mode, m, r, P, G, R, rho_r, box, s, k2, k3, cg, th0, step0, t0, trace, nt, stats):
     """Integrate the normalised gradient flow x' = -grad F / |grad F| of one controller.
 
@@ -750,7 +750,7 @@ def _segment(mode, m, r, P, G, R, rho_r, box, s, k2, k3, cg, th0, step0, t0, tra
 # --------------------------------------------------------------------------------------
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def tow_path_clear(m: int, P: np.ndarray, G: np.ndarray, R: np.ndarray) -> bool:
     """Whether part m could slide straight to its goal: no other part within rho_m + rho_i
     of the segment b_m -> d_m.
@@ -769,7 +769,7 @@ def tow_path_clear(m: int, P: np.ndarray, G: np.ndarray, R: np.ndarray) -> bool:
     return True
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def select_part(rule: int, P: np.ndarray, G: np.ndarray, R: np.ndarray, r: np.ndarray,
                 scores: np.ndarray, tabu: np.ndarray, goal_tol: float, last: int) -> int:
     """The part next-part hands to mate-part, or -1 when every part is tabu (a fixed point).
@@ -822,7 +822,7 @@ def select_part(rule: int, P: np.ndarray, G: np.ndarray, R: np.ndarray, r: np.nd
 # --------------------------------------------------------------------------------------
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def run_automaton(
     box: np.ndarray, rho_r: float, r0: np.ndarray, R: np.ndarray, P0: np.ndarray, G: np.ndarray, s: Settings,
 ):
