@@ -254,3 +254,60 @@ def test_search_assembles_where_the_greedy_plan_gets_stuck():
     check_plan(p, res, spec.params)
     again = plan(p, spec.params)
     assert np.array_equal(res.trace, again.trace) and np.array_equal(res.events, again.events)
+
+
+def test_towing_graph_changes_grasp_where_no_single_grasp_fits():
+    """Issue 10: at the start of this fill-0.20 instance no single grasp tows part 0 to its goal;
+    the towing graph does, in several tows with a change of grasp between them, and the plan
+    is safe (check_plan on it laid out as a run) and ends exactly at the goal."""
+    from pipeline.baseline.planner import _End, _Planner, assemble_result
+    from pipeline.trajectory import Reason
+
+    spec = {r.run_id: r for r in load_study("hard").runs}["n08-f0.200-scattered-02"]
+    p = spec.problem
+    pl = _Planner(p, spec.params, None, 36, 100.0)
+    P, r = np.array(p.starts, dtype=float), np.array(p.robot_start, dtype=float)
+    f = pl.robot_field(P, r)
+    assert pl.plan_move(P, 0, f) is None
+    moves = pl._towing_graph_move(P, 0, f)
+    assert moves is not None and len(moves) >= 2
+    assert all(mv.part == 0 for mv in moves)
+    assert any(not np.array_equal(a.offset, b.offset) for a, b in zip(moves, moves[1:]))
+    assert np.array_equal(moves[-1].tow[-1], p.goals[0])
+    for a, b in zip(moves, moves[1:]):  # each walk starts where the robot ended its last tow
+        assert np.allclose(b.travel[0], a.tow[-1] + a.offset)
+    res = assemble_result(p, spec.params, moves, _End(Reason.FIXED_POINT, failure="stuck: the others not planned"), 0)
+    check_plan(p, res, spec.params)
+
+
+@pytest.mark.parametrize("seed", range(20))
+def test_compiled_grid_loops_match_their_numpy_definitions(seed):
+    """The planner's compiled loops (free nodes, the search graph, exact segment tests) give
+    the very bits of the NumPy definitions they replace, so plans do not change."""
+    from pipeline.baseline import kernels
+    from pipeline.baseline.geometry import Body, segments_clear_numpy
+    from pipeline.baseline.grid import Grid
+
+    rng = np.random.default_rng(seed)
+    side = rng.uniform(20, 90)
+    g = Grid(np.array([0, side, 0, side * rng.uniform(0.7, 1.3)]), float(rng.choice([0.5, 0.37, 0.8, 1.3])))
+    k = int(rng.integers(0, 25))
+    C, RC = rng.uniform(-2, side + 2, (k, 2)), rng.uniform(0.5, 6, k)
+    o = rng.normal(size=2)
+    body = Body(np.vstack([(0, 0), o / np.linalg.norm(o) * rng.uniform(3, 9)]), rng.uniform(1, 5, 2))
+    for b in (body, Body([[0.0, 0.0]], [rng.uniform(1, 5)])):
+        eps = float(rng.choice([0.0, 0.05, 0.1]))
+        free = g.free(b, C, RC, eps)
+        assert np.array_equal(free, g.free_numpy(b, C, RC, eps))
+        src = np.flatnonzero(free)[:5]
+        w = rng.uniform(0.1, 2, src.size)
+        data, indices, indptr = kernels.graph(free, g.nx, g.ny, g._dy, g._dx, g._w8, src.astype(np.int64), w)
+        ref = g.graph_numpy(free, (src, w))
+        assert np.array_equal(data, ref.data) and np.array_equal(indices, ref.indices)
+        assert np.array_equal(indptr, ref.indptr)
+    a = rng.uniform(0, side, (50, 2))
+    bb = a + rng.normal(scale=5, size=(50, 2))
+    rad = float(rng.uniform(0.5, 4))
+    for a_ in (a, a[:1]):
+        assert np.array_equal(segments_clear(a_, bb, rad, C, RC, g.box, 0.05),
+                              segments_clear_numpy(a_, bb, rad, C, RC, g.box, 0.05))

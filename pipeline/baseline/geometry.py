@@ -11,6 +11,8 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike
 
+from pipeline.baseline import kernels
+
 
 def point_segment_distance(c: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Distance from each point c (K, 2) to each segment a->b (L, 2 each): shape (K, L)."""
@@ -30,6 +32,17 @@ def wall_gaps(points: np.ndarray, box: np.ndarray, radius: float) -> np.ndarray:
 
 def segments_clear(a: np.ndarray, b: np.ndarray, radius: float, centres: np.ndarray, radii: np.ndarray,
                    box: np.ndarray, eps: float) -> np.ndarray:
+    """Which segments a->b (M, 2) a disk of ``radius`` can sweep without touching anything
+    (``segments_clear_numpy``, compiled: the planner's innermost test)."""
+    a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
+    shape = np.broadcast_shapes(a.shape, b.shape)
+    a, b = np.ascontiguousarray(np.broadcast_to(a, shape)), np.ascontiguousarray(np.broadcast_to(b, shape))
+    return kernels.segments_clear(a, b, float(radius), np.asarray(centres, dtype=np.float64).reshape(-1, 2),
+                                  np.asarray(radii, dtype=np.float64), np.asarray(box, dtype=np.float64), float(eps))
+
+
+def segments_clear_numpy(a: np.ndarray, b: np.ndarray, radius: float, centres: np.ndarray, radii: np.ndarray,
+                         box: np.ndarray, eps: float) -> np.ndarray:
     """Which segments a->b (M, 2) a disk of ``radius`` can sweep without touching anything.
 
     A segment passes if both ends are strictly clear and the swept disk keeps a gap above

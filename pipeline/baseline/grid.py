@@ -21,10 +21,17 @@ import numpy as np
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
+from pipeline.baseline import kernels
 from pipeline.baseline.geometry import Body
 
 Visible = Callable[[np.ndarray, np.ndarray], np.ndarray]  # exact test of segments a->b, (M, 2) each
 _NEIGHBOURS = ((0, 1), (1, 0), (1, 1), (1, -1), (0, -1), (-1, 0), (-1, -1), (-1, 1))  # (dy, dx)
+
+
+def _squares(body_radii: np.ndarray, radii: np.ndarray, margin: float) -> np.ndarray:
+    """(body disk, obstacle) squared reach, as ``free_numpy`` computes it (NumPy scalars' power)."""
+    return np.array([[(rad + rc + margin) ** 2 for rc in radii] for rad in body_radii], dtype=np.float64).reshape(
+        len(body_radii), len(radii))
 
 
 @dataclass
@@ -60,10 +67,21 @@ class Grid:
         self._i = np.broadcast_to(np.arange(self.n)[:, None], to.shape)[has]
         self._j = to[has]
         self._w = w[has]
+        self._dy, self._dx = (np.array(v, dtype=np.int64) for v in zip(*_NEIGHBOURS))
+        self._w8 = np.ascontiguousarray(w[0])
         self.evaluations = 0
 
     def free(self, body: Body, centres: np.ndarray, radii: np.ndarray, eps: float) -> np.ndarray:
         """Nodes where ``body`` keeps a gap above the sag-corrected margin to everything."""
+        rmin = float(body.radii.min() + (radii.min() if radii.size else body.radii.min()))
+        margin = eps + (2 * self.res**2) / (4 * rmin)
+        return kernels.free_nodes(self.xs, self.ys, self.box, self.res, body.offsets, body.radii,
+                                  np.asarray(centres, dtype=np.float64).reshape(-1, 2),
+                                  np.asarray(radii, dtype=np.float64), margin,
+                                  _squares(body.radii, radii, margin)).ravel()
+
+    def free_numpy(self, body: Body, centres: np.ndarray, radii: np.ndarray, eps: float) -> np.ndarray:
+        """``free`` in NumPy: the definition the compiled loop is tested against."""
         rmin = float(body.radii.min() + (radii.min() if radii.size else body.radii.min()))
         margin = eps + (2 * self.res**2) / (4 * rmin)
         ok = np.ones((self.ny, self.nx), dtype=bool)
@@ -104,16 +122,53 @@ class Grid:
 
     def search(self, free: np.ndarray, sources: tuple[np.ndarray, np.ndarray], limit: float = np.inf) -> Search:
         """Dijkstra over the free nodes from a virtual source joined to ``sources``."""
+        data, indices, indptr = kernels.graph(free, self.nx, self.ny, self._dy, self._dx, self._w8,
+                                              np.asarray(sources[0], dtype=np.int64),
+                                              np.asarray(sources[1], dtype=np.float64))
+        g = csr_matrix((data, indices, indptr), shape=(self.n + 1, self.n + 1))
+        dist, pred = dijkstra(g, directed=True, indices=self.n, return_predecessors=True, limit=limit)
+        self.evaluations += int(np.isfinite(dist).sum())
+        return Search(dist, pred, self.n)
+
+    def graph_numpy(self, free: np.ndarray, sources: tuple[np.ndarray, np.ndarray]) -> csr_matrix:
+        """The search graph built in NumPy: the definition ``kernels.graph`` is tested against."""
         keep = free[self._i] & free[self._j]
         counts = np.bincount(self._i[keep], minlength=self.n + 1)
         counts[self.n] = sources[0].size
         indptr = np.zeros(self.n + 2, dtype=np.int64)
         np.cumsum(counts, out=indptr[1:])
-        g = csr_matrix((np.concatenate([self._w[keep], sources[1]]), np.concatenate([self._j[keep], sources[0]]),
-                        indptr), shape=(self.n + 1, self.n + 1))
-        dist, pred = dijkstra(g, directed=True, indices=self.n, return_predecessors=True, limit=limit)
+        return csr_matrix((np.concatenate([self._w[keep], sources[1]]), np.concatenate([self._j[keep], sources[0]]),
+                           indptr), shape=(self.n + 1, self.n + 1))
+
+    def search_layers(self, layers: np.ndarray, links: list[tuple[int, int, np.ndarray, float]],
+                      sources: tuple[np.ndarray, np.ndarray]) -> Search:
+        """Dijkstra over a stack of grids, one a layer (``layers``: (K, n) free masks), from a
+        virtual source (index ``K * n``) joined to ``sources`` (stacked indices, distances).
+
+        Within a layer the edges are the grid's; ``links`` adds, for each (a, b, mask, cost),
+        an edge both ways between node v of layer a and node v of layer b wherever mask[v].
+        (The planner's towing graph: a layer per grasp, a link where the robot can walk round
+        the part from one grasp to the next.) Indices in the result are ``layer * n + node``.
+        """
+        n, k = self.n, len(layers)
+        rows, cols, ws = [], [], []
+        for a, free in enumerate(layers):
+            keep = free[self._i] & free[self._j]
+            rows.append(self._i[keep] + a * n)
+            cols.append(self._j[keep] + a * n)
+            ws.append(self._w[keep])
+        for a, b, mask, cost in links:
+            v = np.flatnonzero(mask)
+            rows += [v + a * n, v + b * n]
+            cols += [v + b * n, v + a * n]
+            ws += [np.full(v.size, cost), np.full(v.size, cost)]
+        rows.append(np.full(sources[0].size, k * n))
+        cols.append(sources[0])
+        ws.append(sources[1])
+        g = csr_matrix((np.concatenate(ws), (np.concatenate(rows), np.concatenate(cols))), shape=(k * n + 1, k * n + 1))
+        dist, pred = dijkstra(g, directed=True, indices=k * n, return_predecessors=True)
         self.evaluations += int(np.isfinite(dist).sum())
-        return Search(dist, pred, self.n)
+        return Search(dist, pred, k * n)
 
     def reach(self, search: Search, points: np.ndarray, free: np.ndarray, visible: Visible,
               radius: float | None = None) -> tuple[np.ndarray, np.ndarray]:

@@ -16,7 +16,8 @@ Placements are guarded: one is refused if the goals still to be filled could the
 peeled (each needs a free contact direction among the goals present and the parts placed,
 the feasibility check's goal-pocket test), if it shuts the robot in (placing a part can close
 the pocket the robot stands in), and, as long as another placement exists, if it walls a
-part still to be placed off its own goal (its disk alone, by connected components).
+part still to be placed off its own goal (its disk alone, by connected components: among all
+the parts, and among the placed parts only, the walls that stay).
 
 When no part can reach its goal, a part that blocks one of them (covers its goal, stands
 near it or on its corridor; or the part itself, to re-grasp it from an open spot when no
@@ -36,7 +37,9 @@ closes a pocket too early. So when it gets stuck, or spends its moves, with CPU 
 search runs on that time (``_Planner._search``): the greedy plan continued with looser rules
 (a part parked more often, parked on a goal still to be filled), then backtracking over the
 parkings (the last parking of a part still left taken back and its spot banned), then restarts
-in perturbed dependency orders. It is deterministic, and gives up a step after a fixed amount
+in perturbed dependency orders. The search may also tow a part with changes of grasp on the
+way (``_towing_graph_move``: a grid layer per grasp, linked where the robot can walk round the
+part), for bends no single grasp gets round. It is deterministic, and gives up a step after a fixed amount
 of grid work rather than a time, so only the time limit can make two runs differ. Both skip
 work whose result is known (same plans, less time): a tow search whose ends lie in different
 components of the pair's free grid, the other grasps of a placement that walls a part in
@@ -90,6 +93,9 @@ RELOCATE_TRIES = 6  # best relocations tried for a placement right after
 SEARCH_BUFFERS_PER_PART = 4  # the search's looser buffer limit (see _search)
 SEARCH_STEP_WORK = 60  # the search gives up a step after settling this many grids' worth of nodes
 SEARCH_RESTARTS = 1000  # restarts of the search at most (the time limit ends it first)
+TOW_GRASPS = 12  # grasps of the towing graph (see _towing_graph_move)
+TOW_REGRASP_COST = 4.0  # added to the walk of each change of grasp there: fewer, longer tows
+TOW_GRAPH_TRIES = 3  # parts a search step tries the towing graph for
 
 
 class _OutOfTime(Exception):
@@ -376,12 +382,38 @@ class _Planner:
     def _walls_in(self, P: np.ndarray, m: int, dest: np.ndarray) -> bool:
         """Whether moving part m to ``dest`` walls a part still to be placed off its goal (its
         own disk, no robot: a cheap necessary condition, by connected components of its free
-        grid nodes); never when placements need not be strict."""
+        grid nodes), among all the parts or, for a placement, among the placed parts only
+        (``_open``: the wall that will stay); never when placements need not be strict."""
         if not self.strict:
             return False
         P2 = P.copy()
         P2[m] = dest
-        return any(i != m and self._connected(P, i) and not self._connected(P2, i) for i in self.remaining(P2))
+        rem = self.remaining(P2)
+        if any(i != m and self._connected(P, i) and not self._connected(P2, i) for i in rem):
+            return True
+        if not np.array_equal(dest, self.G[m]):
+            return False
+        return any(i != m and self._open(P, i) and not self._open(P2, i) for i in rem)
+
+    def _open(self, P: np.ndarray, i: int) -> bool:
+        """``_connected`` among the placed parts only: whether part i could still slide to its
+        goal if every part not yet placed were out of the way. Placed parts move again only
+        to unblock, so a placement that closes this closes it for good, most likely."""
+        placed = self._placed(P)
+        placed[i] = False
+        key = (id(self.grid), -1 - i, placed.tobytes() + P[i].tobytes())
+        if key not in self.connected:
+            if len(self.connected) > 20_000:
+                self.connected.clear()
+            C, RC = P[placed], self.R[placed]
+            body = Body([[0.0, 0.0]], [self.R[i]])
+            free = self.grid.free(body, C, RC, self.eps).reshape(self.grid.ny, self.grid.nx)
+            lab = label(free, structure=np.ones((3, 3), dtype=int))[0].ravel()
+            near = 3.0 * self.grid.res
+            a = lab[self.grid.near(P[i], near)]
+            b = lab[self.grid.near(self.G[i], near)]
+            self.connected[key] = bool(np.intersect1d(a[a > 0], b[b > 0]).size)
+        return self.connected[key]
 
     def _connected(self, P: np.ndarray, i: int) -> bool:
         """Whether part i's disk alone could still slide from where it is to its goal: some
@@ -771,6 +803,131 @@ class _Planner:
                 return [Move(j, travel1, tow1, o1, buffer=True), Move(j, travel2, tow2, o2, after=after)]
         return None
 
+    def towing_graph(self, P: np.ndarray, f: _Field, order: list[int]) -> list[Move] | None:
+        """The search's last way to place a part: a tow that changes grasp on the way as often
+        as it needs (``_towing_graph_move``), for the first TOW_GRAPH_TRIES parts in order whose
+        goal is free, that the robot reaches and whose placement keeps the rest peelable."""
+        tried = 0
+        for m in order:
+            if tried >= TOW_GRAPH_TRIES:
+                break
+            if not self._reachable(f, m) or not self._goal_free(P, m) or not self._peel_ok(P, m):
+                continue
+            tried += 1
+            step = self._towing_graph_move(P, m, f)
+            if step is not None:
+                return step
+        return None
+
+    def _towing_graph_move(self, P: np.ndarray, m: int, f: _Field) -> list[Move] | None:
+        """Part m towed to its goal with changes of grasp on the way, as moves, or None.
+
+        A single grasp must fit the whole way; in a cluttered workspace the way often has a
+        bend that no one grasp gets round (pulled along a wall, then pushed down a gap too
+        narrow for the robot beside the part). So: one grid layer per grasp (TOW_GRASPS
+        directions), where the pair robot + part fits, and links between neighbouring grasps
+        at the nodes where the robot can walk round the part from one contact to the next (by
+        the corner where the two contacts' tangents meet, so the walk keeps the gap to the
+        part). One Dijkstra over the stack gives the shortest tow with its changes of grasp;
+        every tow is shortcut and every walk checked exactly, and the plan is refused if any
+        fails. Each change of grasp is a move of its own (walk round, tow on).
+        """
+        C, RC = self._others(P, m)
+        dest = self.G[m]
+        grid, n, K = self.grid, self.grid.n, TOW_GRASPS
+        rho = self.robot_radius + self.R[m] + self.gap
+        a = 2 * np.pi * np.arange(K) / K
+        offs = rho * np.column_stack([np.cos(a), np.sin(a)])
+        b = a + np.pi / K
+        corners = rho / math.cos(np.pi / K) * np.column_stack([np.cos(b), np.sin(b)])  # between k and k + 1
+        pairs = [Body(np.vstack([(0.0, 0.0), o]), [self.R[m], self.robot_radius]) for o in offs]
+        layers = np.array([grid.free(pair, C, RC, self.eps) for pair in pairs])
+        self._tick()
+        walk = 2 * rho * math.tan(np.pi / K) + TOW_REGRASP_COST
+        links = [(k, (k + 1) % K, layers[k] & layers[(k + 1) % K]
+                  & grid.free(Body([c], [self.robot_radius]), C, RC, self.eps), walk)
+                 for k, c in enumerate(corners)]
+        # the sources: the contacts the robot reaches, each joined to its layer's nodes
+        ok = np.flatnonzero(self.robot.gaps(P[m] + offs, C, RC, self.box) > self.eps)
+        travel, tnode = self._travel(f, P[m] + offs[ok]) if ok.size else (np.empty(0), np.empty(0, dtype=int))
+        src_idx, src_d, first = [], [], {}
+        for k, t, nd in zip(ok.tolist(), travel, tnode):
+            if not math.isfinite(t):
+                continue
+            idx, d = grid.connect(P[m], layers[k], self._clear_check(pairs[k], C, RC))
+            src_idx.append(idx + k * n)
+            src_d.append(d + t)
+            first[int(k)] = (float(t), int(nd))
+        if not src_idx:
+            return None
+        s = grid.search_layers(layers, links, (np.concatenate(src_idx), np.concatenate(src_d)))
+        self._tick()
+        # the end: a grasp that fits at the goal, through a nearby node of its layer
+        best = (math.inf, -1, -1)
+        for g in np.flatnonzero(self.robot.gaps(dest + offs, C, RC, self.box) > self.eps).tolist():
+            sub = Search(s.dist[g * n:(g + 1) * n], s.pred, -1)
+            d, node = grid.reach(sub, dest[None], layers[g], self._clear_check(pairs[g], C, RC))
+            if d[0] < best[0]:
+                best = (float(d[0]), g, int(node[0]))
+        if not math.isfinite(best[0]):
+            return None
+        path: list[tuple[int, int]] = []
+        x = best[1] * n + best[2]
+        while x >= 0 and x != s.source:
+            path.append((x // n, x % n))
+            x = int(s.pred[x])
+        path.reverse()
+        # split into tows (a layer's run of nodes) and walks (changes of layer at one node)
+        segments: list[tuple[int, list[int]]] = []
+        for k, v in path:
+            if segments and segments[-1][0] == k:
+                segments[-1][1].append(v)
+            else:
+                segments.append((k, [v]))
+        moves: list[Move] = []
+        start = P[m]
+        k_prev = tow_k = -1  # the grasp of the last layer passed, of the last tow
+        walk_pts: list[np.ndarray] = []
+        obstacles = (np.vstack([C, P[m][None]]), np.r_[RC, self.R[m]])
+        for i, (k, nodes) in enumerate(segments):
+            last = i == len(segments) - 1
+            # after a change of grasp the tow starts at the node where it happened, nodes[0]
+            ahead = nodes if i == 0 else nodes[1:]
+            pts = np.vstack([start[None], grid.nodes[ahead]] + ([dest[None]] if last else []))
+            if i > 0:
+                v = grid.nodes[nodes[0]]
+                step = 1 if (k - k_prev) % K == 1 else -1
+                walk_pts.append(v + corners[k_prev if step == 1 else k])
+                walk_pts.append(v + offs[k])
+                if len(pts) == 1 and not last:  # only passing through this grasp
+                    k_prev = k
+                    continue
+                walk = np.vstack([v + offs[tow_k], *walk_pts])
+                ob = (obstacles[0].copy(), obstacles[1])
+                ob[0][-1] = v
+                if not self.robot.clear(walk[:-1], walk[1:], ob[0], ob[1], self.box, self.eps).all():
+                    return None
+            else:
+                walk = self._travel_path(f, P[m] + offs[k], first[k][1])
+                if walk is None:
+                    return None
+            tow = shortcut(pts, self._clear_check(pairs[k], C, RC)) if len(pts) > 1 else None
+            if tow is None:
+                return None
+            moves.append(Move(m, walk, tow, offs[k]))
+            start, k_prev, tow_k, walk_pts = tow[-1], k, k, []
+        if not moves or not np.array_equal(moves[-1].tow[-1], dest):
+            return None
+        self._tick()
+        before = P.copy()
+        for mv in moves[:-1]:
+            before[m] = mv.tow[-1]
+        after = self._escape(before, m, dest, moves[-1].offset, f, walls=False)
+        if after is None or self._walls_in(P, m, dest):
+            return None
+        moves[-1].after = after
+        return moves
+
     def _peel_ok(self, P: np.ndarray, m: int) -> bool:
         """Whether placing part m now leaves the parts still to be placed a way in: peeling
         their goals (each needs a free contact direction among the goals still present and
@@ -956,6 +1113,7 @@ class _Planner:
                                 step = self._place(P, order, f)
                             else:
                                 step = (self.unblock(P, order, f) or self.regrasp(P, f, order)
+                                        or (self.relaxed and self.towing_graph(P, f, order) or None)
                                         or self.relocate(P, f, rem) or self.unblock(P, order, f, depth=2))
                             if step is not None:
                                 break

@@ -1,0 +1,119 @@
+"""Compiled loops of the planner's grid: free nodes, the search graph, exact segment tests.
+
+The planner spends most of its time in three small functions called thousands of times a
+run: which grid nodes a body fits on, the graph of the free nodes a search runs on, and the
+exact clearance of straight motions. As NumPy they cost mostly array set-up (a few hundred
+microseconds a call); compiled they cost a tenth of that. Each computes exactly what the
+NumPy definition it replaces does, operation for operation in float64 (no fastmath), so
+plans do not change: ``tests/test_planner.py`` holds them against those definitions.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True, nogil=True)
+def _span(lo: float, hi: float, origin: float, res: float, count: int) -> tuple[int, int]:
+    return max(int(math.floor((lo - origin) / res)), 0), min(int(math.ceil((hi - origin) / res)) + 1, count)
+
+
+@njit(cache=True, nogil=True)
+def free_nodes(xs: np.ndarray, ys: np.ndarray, box: np.ndarray, res: float, offsets: np.ndarray,
+               body_radii: np.ndarray, centres: np.ndarray, radii: np.ndarray, margin: float,
+               squares: np.ndarray) -> np.ndarray:
+    """(ny, nx) mask: the body, its reference point on a node, keeps more than ``margin`` to
+    the walls and to every disk (``Grid.free``'s loop). ``squares[b, c]`` is the squared reach
+    of body disk b and disk c, computed by the caller as the NumPy definition does."""
+    nx, ny = xs.size, ys.size
+    ok = np.ones((ny, nx), dtype=np.bool_)
+    for b in range(body_radii.size):
+        ox, oy = offsets[b, 0], offsets[b, 1]
+        inset = body_radii[b] + margin
+        for j in range(ny):
+            y = ys[j] + oy
+            row = (y > box[2] + inset) and (y < box[3] - inset)
+            for i in range(nx):
+                x = xs[i] + ox
+                if not (row and (x > box[0] + inset) and (x < box[1] - inset)):
+                    ok[j, i] = False
+        for c in range(radii.size):
+            reach = body_radii[b] + radii[c] + margin
+            cx, cy = centres[c, 0] - ox, centres[c, 1] - oy
+            i0, i1 = _span(cx - reach, cx + reach, box[0], res, nx)
+            j0, j1 = _span(cy - reach, cy + reach, box[2], res, ny)
+            r2 = squares[b, c]
+            for j in range(j0, j1):
+                dy = ys[j] - cy
+                dy2 = dy * dy
+                for i in range(i0, i1):
+                    dx = xs[i] - cx
+                    if not (dx * dx + dy2 > r2):
+                        ok[j, i] = False
+    return ok
+
+
+@njit(cache=True, nogil=True)
+def graph(free: np.ndarray, nx: int, ny: int, dy: np.ndarray, dx: np.ndarray, w: np.ndarray,
+          src: np.ndarray, src_w: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """CSR arrays (data, indices, indptr) of the 8-connected graph over the free nodes plus a
+    virtual source (row ``nx * ny``) joined to ``src``: edges by the node they leave, in the
+    neighbour order given, as ``Grid.search`` built them with NumPy."""
+    n = nx * ny
+    cap = 8 * int(free.sum()) + src.size
+    data = np.empty(cap, dtype=np.float64)
+    indices = np.empty(cap, dtype=np.int64)
+    indptr = np.zeros(n + 2, dtype=np.int64)
+    e = 0
+    for v in range(n):
+        if free[v]:
+            y, x = v // nx, v % nx
+            for k in range(dy.size):
+                yy, xx = y + dy[k], x + dx[k]
+                if 0 <= yy < ny and 0 <= xx < nx:
+                    u = yy * nx + xx
+                    if free[u]:
+                        data[e] = w[k]
+                        indices[e] = u
+                        e += 1
+        indptr[v + 1] = e
+    for s in range(src.size):
+        data[e] = src_w[s]
+        indices[e] = src[s]
+        e += 1
+    indptr[n + 1] = e
+    return data[:e], indices[:e], indptr
+
+
+@njit(cache=True, nogil=True)
+def segments_clear(a: np.ndarray, b: np.ndarray, radius: float, centres: np.ndarray, radii: np.ndarray,
+                   box: np.ndarray, eps: float) -> np.ndarray:
+    """``geometry.segments_clear``, a loop over segments and disks instead of (M, K) arrays."""
+    m = a.shape[0]
+    out = np.empty(m, dtype=np.bool_)
+    for s in range(m):
+        ax, ay, bx, by = a[s, 0], a[s, 1], b[s, 0], b[s, 1]
+        wa = min(min(ax - box[0], box[1] - ax), min(ay - box[2], box[3] - ay)) - radius
+        wb = min(min(bx - box[0], box[1] - bx), min(by - box[2], box[3] - by)) - radius
+        ok = wa > 0 and wb > 0
+        ddx, ddy = bx - ax, by - ay
+        ll = ddx * ddx + ddy * ddy
+        for k in range(radii.size):
+            if not ok:
+                break
+            reach = radii[k] + radius
+            wx, wy = centres[k, 0] - ax, centres[k, 1] - ay
+            ga = math.sqrt(wx * wx + wy * wy) - reach
+            ex, ey = wx - ddx, wy - ddy
+            gb = math.sqrt(ex * ex + ey * ey) - reach
+            t = (wx * ddx + wy * ddy) / max(ll, 1e-300)
+            t = min(max(t, 0.0), 1.0)
+            px, py = wx - t * ddx, wy - t * ddy
+            seg = math.sqrt(px * px + py * py) - reach
+            th = min(eps, 0.5 * min(ga, gb))
+            ok = ga > 0 and gb > 0 and seg > th
+        out[s] = ok
+    return out
