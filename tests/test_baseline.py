@@ -311,3 +311,21 @@ def test_compiled_grid_loops_match_their_numpy_definitions(seed):
     for a_ in (a, a[:1]):
         assert np.array_equal(segments_clear(a_, bb, rad, C, RC, g.box, 0.05),
                               segments_clear_numpy(a_, bb, rad, C, RC, g.box, 0.05))
+
+
+def test_compiled_trace_clearance_matches_trajectory_clearance():
+    """The planner lays its plans out with a compiled clearance: the very bits of
+    trajectory.clearance, on a real plan with a towed part."""
+    from pipeline.baseline import kernels
+    from pipeline.trajectory import Trace, clearance
+
+    spec = {r.run_id: r for r in load_study("hard").runs}["n08-f0.100-scattered-01"]
+    p = spec.problem
+    res = plan(p, spec.params)
+    tr = Trace(res.trace)
+    mated = np.where(tr.mode.astype(int) == K.MODE_MOVE, tr.active.astype(int), -1)
+    ref = clearance(p, tr.robot, tr.parts, mated)
+    got = kernels.trace_clearance(np.asarray(p.box, dtype=float), np.asarray(p.radii, dtype=float),
+                                  float(p.robot_radius), np.ascontiguousarray(tr.robot),
+                                  np.ascontiguousarray(tr.parts), mated.astype(np.int64))
+    assert np.array_equal(got, ref) and np.array_equal(tr.clearance, ref)

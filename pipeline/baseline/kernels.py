@@ -117,3 +117,29 @@ def segments_clear(a: np.ndarray, b: np.ndarray, radius: float, centres: np.ndar
             ok = ga > 0 and gb > 0 and seg > th
         out[s] = ok
     return out
+
+
+@njit(cache=True, nogil=True)
+def trace_clearance(box: np.ndarray, radii: np.ndarray, rho: float, robot: np.ndarray, parts: np.ndarray,
+                    mated: np.ndarray) -> np.ndarray:
+    """``trajectory.clearance`` row by row: the smallest part-part, robot-part (the towed part
+    excepted) and body-wall gap of each state, without the (rows, pairs) temporaries."""
+    rows, n = parts.shape[0], parts.shape[1]
+    out = np.empty(rows)
+    for t in range(rows):
+        x, y = robot[t, 0], robot[t, 1]
+        g = min(min(min(x - box[0], box[1] - x), y - box[2]), box[3] - y) - rho
+        for k in range(n):
+            if k == mated[t]:
+                continue
+            dx, dy = robot[t, 0] - parts[t, k, 0], robot[t, 1] - parts[t, k, 1]
+            g = min(g, math.sqrt(dx * dx + dy * dy) - rho - radii[k])
+        for k in range(n):
+            px, py = parts[t, k, 0], parts[t, k, 1]
+            g = min(g, min(min(min(px - box[0], box[1] - px), py - box[2]), box[3] - py) - radii[k])
+        for i in range(n):
+            for j in range(i + 1, n):
+                dx, dy = parts[t, i, 0] - parts[t, j, 0], parts[t, i, 1] - parts[t, j, 1]
+                g = min(g, math.sqrt(dx * dx + dy * dy) - radii[i] - radii[j])
+        out[t] = g
+    return out

@@ -74,12 +74,13 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.ndimage import label
 
+from pipeline.baseline import kernels
 from pipeline.baseline.geometry import Body, point_segment_distance, polyline_length, wall_gaps
 from pipeline.baseline.grid import Grid, Search, Visible, shortcut
 from pipeline.model.feasibility import contact_freedom, feasibility
 from pipeline.model.params import Params
 from pipeline.model.problem import Problem
-from pipeline.trajectory import REASONS, Cause, Mode, Reason, RunResult, Trace, clearance
+from pipeline.trajectory import REASONS, Cause, Mode, Reason, RunResult, Trace
 
 ROW_SPACING = 0.25  # largest distance between logged rows along a path
 MOVES_PER_PART = 4  # the move budget is MOVES_PER_PART * N
@@ -93,6 +94,7 @@ RELOCATE_TRIES = 6  # best relocations tried for a placement right after
 SEARCH_BUFFERS_PER_PART = 4  # the search's looser buffer limit (see _search)
 SEARCH_STEP_WORK = 60  # the search gives up a step after settling this many grids' worth of nodes
 SEARCH_RESTARTS = 1000  # restarts of the search at most (the time limit ends it first)
+RESULT_RESERVE_S = 0.25  # of the time limit, kept for the final survey and the result's layout
 TOW_GRASPS = 12  # grasps of the towing graph (see _towing_graph_move)
 TOW_REGRASP_COST = 4.0  # added to the walk of each change of grasp there: fewer, longer tows
 TOW_GRAPH_TRIES = 3  # parts a search step tries the towing graph for
@@ -148,7 +150,8 @@ class Move:
 class _Planner:
     """The planner's state between moves: the grid, the contact directions, the deadline."""
 
-    def __init__(self, problem: Problem, params: Params, resolution: float | None, n_angles: int, time_limit: float):
+    def __init__(self, problem: Problem, params: Params, resolution: float | None, n_angles: int, time_limit: float,
+                 started: float | None = None):
         self.pb = problem
         self.n = problem.n_parts
         self.R = np.asarray(problem.radii)
@@ -170,7 +173,10 @@ class _Planner:
         a = 2 * np.pi * np.arange(n_angles) / n_angles
         self.units = np.column_stack([np.cos(a), np.sin(a)])
         self.time_limit = time_limit
-        self.deadline = time.process_time() + time_limit  # CPU time: the limit holds on a busy machine
+        # CPU time: the limit holds on a busy machine. It is the whole run's (from ``started``, the
+        # feasibility check included), less RESULT_RESERVE_S for laying the plan out afterwards
+        started = time.process_time() if started is None else started
+        self.deadline = started + time_limit - min(RESULT_RESERVE_S, 0.1 * time_limit)
         self.buffered = np.zeros(self.n, dtype=int)
         self.strict = True  # refuse placements that wall a part in (see _escape)
         self.buffer_cap = BUFFERS_PER_PART
@@ -1168,15 +1174,17 @@ def plan(problem: Problem, params: Params | None = None, *, resolution: float | 
     straight line to the destination). ``params`` supplies ``mate_tol`` (the robot attaches
     at half of it, and every planned motion keeps at least that clearance unless it starts
     or ends closer) and ``pi_budget_switches_per_part``. ``time_limit_s`` is CPU time (of
-    this process), so a run's budget does not depend on what else the machine is doing.
+    this process), so a run's budget does not depend on what else the machine is doing, and
+    it is the whole call's: the feasibility check, the planning and laying the plan out.
     """
+    started = time.process_time()
     p = params or Params()
     verdict = feasibility(problem, p.goal_tol, p.mate_tol)
     if verdict.infeasible:  # proved: no plan exists, do not search for one
         end = _End(Reason.FIXED_POINT, Cause.CLEARANCE,
                    f"infeasible: {verdict.check} (parts {_listed(list(verdict.parts))}): {verdict.detail}")
         return assemble_result(problem, p, [], end, 0)
-    planner = _Planner(problem, p, resolution, n_angles, time_limit_s)
+    planner = _Planner(problem, p, resolution, n_angles, time_limit_s, started)
     moves, end = planner.solve()
     return assemble_result(problem, p, moves, end, planner.evaluations)
 
@@ -1248,7 +1256,11 @@ def assemble_result(problem: Problem, params: Params, moves: list[Move], end: _E
     db = np.r_[0.0, np.linalg.norm(np.diff(prt.reshape(rows, -1), axis=0), axis=1)]
     t = np.cumsum(dr)
     prt = prt.reshape(rows, n, 2)
-    clear = clearance(problem, rob, prt, np.where(md == Mode.MOVE, act, -1))
+    # trajectory.clearance, compiled (a plan of 10 000 rows and 20 parts: 0.6 s in NumPy)
+    clear = kernels.trace_clearance(np.asarray(problem.box, dtype=np.float64),
+                                    np.asarray(problem.radii, dtype=np.float64), float(problem.robot_radius),
+                                    np.ascontiguousarray(rob), np.ascontiguousarray(prt),
+                                    np.where(md == Mode.MOVE, act, -1).astype(np.int64))
     potential = np.linalg.norm((prt - G[None]).reshape(rows, -1), axis=1)
     trace = Trace.build(np.arange(rows, dtype=np.float64), t, md, act, rob, prt, potential, clear)
     ev = np.array([(s, t[s], a, b, m, why, c) for s, a, b, m, why, c in events], dtype=np.float64)
