@@ -1,0 +1,91 @@
+"""The planner's compiled grid loops against the NumPy definitions they replace (issue 10).
+
+Run: ``python benchmarks/bench_planner.py`` (about two minutes on one idle core). Plans the same
+hard-benchmark instances (N = 20, fill 0.10: the greedy plan assembles them, so the plans
+do not depend on the time limit) twice: with ``pipeline.baseline.kernels`` as shipped, then
+with ``Grid.free``, ``Grid.search``, ``segments_clear`` and the layout's clearance swapped back
+for their NumPy definitions. Checks that both give the same plans (trace and events, bit for
+bit) and writes the CPU times to ``benchmarks/planner.md``.
+"""
+
+from __future__ import annotations
+
+import platform
+import time
+from pathlib import Path
+
+import numpy as np
+
+from pipeline.baseline import geometry, grid, kernels, planner
+from pipeline.model.study import load_study
+from pipeline.trajectory import clearance
+
+HERE = Path(__file__).resolve().parent
+RUNS = [f"n20-d0.35-f0.100-compact-{i:02d}" for i in range(3)] + [f"n20-f0.100-scattered-{i:02d}" for i in range(3)]
+
+
+def plan_all(specs) -> tuple[dict, dict]:
+    results, cpu = {}, {}
+    for spec in specs:
+        t0 = time.process_time()
+        results[spec.run_id] = planner.plan(spec.problem, spec.params, time_limit_s=1000.0)
+        cpu[spec.run_id] = time.process_time() - t0
+    return results, cpu
+
+
+def numpy_definitions() -> None:
+    from scipy.sparse.csgraph import dijkstra
+
+    def search(self, free, sources, limit=np.inf):
+        dist, pred = dijkstra(self.graph_numpy(free, sources), directed=True, indices=self.n,
+                              return_predecessors=True, limit=limit)
+        self.evaluations += int(np.isfinite(dist).sum())
+        return grid.Search(dist, pred, self.n)
+
+    def trace_clearance(box, radii, rho, robot, parts, mated):
+        class P:  # what trajectory.clearance reads of a problem
+            pass
+        p = P()
+        p.box, p.radii, p.robot_radius = box, radii, rho
+        return clearance(p, robot, parts, mated)
+
+    grid.Grid.free = grid.Grid.free_numpy
+    grid.Grid.search = search
+    geometry.segments_clear = geometry.segments_clear_numpy
+    kernels.trace_clearance = trace_clearance
+
+
+def main() -> None:
+    runs = {r.run_id: r for r in load_study("hard", {"policy": "planner"}).runs}
+    specs = [runs[r] for r in RUNS]
+    plan_all(specs[:1])  # load the compiled loops
+    fast, t_fast = plan_all(specs)
+    numpy_definitions()
+    slow, t_slow = plan_all(specs)
+    same = all(np.array_equal(fast[k].trace, slow[k].trace) and np.array_equal(fast[k].events, slow[k].events)
+               for k in fast)
+    rows = [f"| {k} | {fast[k].switches} | {t_slow[k]:.2f} | {t_fast[k]:.2f} | {t_slow[k] / t_fast[k]:.2f}x |"
+            for k in RUNS]
+    total = sum(t_slow.values()) / sum(t_fast.values())
+    text = "\n".join([
+        "# Planner: compiled grid loops against their NumPy definitions (benchmarks/bench_planner.py)",
+        "",
+        f"Machine: {platform.processor() or platform.machine()}, Python {platform.python_version()}; CPU time "
+        "(`time.process_time`) of `plan()` per instance, one process.",
+        "",
+        "| run | moves | NumPy s | compiled s | speed-up |",
+        "|---|---|---|---|---|",
+        *rows,
+        "",
+        f"Total: {sum(t_slow.values()):.1f} s -> {sum(t_fast.values()):.1f} s ({total:.2f}x). "
+        f"Same plans (trace and events, bit for bit): {same}.",
+        "",
+    ])
+    (HERE / "planner.md").write_text(text, encoding="utf-8")
+    print(text)
+    if not same:
+        raise SystemExit("the compiled loops changed a plan")
+
+
+if __name__ == "__main__":
+    main()
