@@ -237,13 +237,13 @@ def test_same_tables_twice_on_a_hard_instance():
 
 
 def test_search_assembles_where_the_greedy_plan_gets_stuck():
-    """Issue 10: on this fill-0.20 instance the greedy plan gets stuck (a part it parked walls
-    another in); the search that runs on the remaining CPU time (backtracking over parkings)
+    """Issue 10: on this fill-0.20 instance the greedy plan gets stuck (no tow of part 0 fits
+    where it has left it); the search that runs on the remaining CPU time (backtracking over parkings)
     assembles it, with a safe plan, within the move budget, and the same plan twice."""
     from pipeline.baseline.planner import MOVES_PER_PART, _Planner
     from pipeline.trajectory import Reason
 
-    spec = {r.run_id: r for r in load_study("hard").runs}["n08-d0.35-f0.200-compact-08"]
+    spec = {r.run_id: r for r in load_study("hard").runs}["n08-d0.35-f0.200-compact-03"]
     p = spec.problem
     greedy = _Planner(p, spec.params, None, 36, 10.0)
     _, end, _ = greedy._attempt(np.array(p.starts, dtype=float), np.array(p.robot_start, dtype=float), [])
@@ -329,3 +329,80 @@ def test_compiled_trace_clearance_matches_trajectory_clearance():
                                   float(p.robot_radius), np.ascontiguousarray(tr.robot),
                                   np.ascontiguousarray(tr.parts), mated.astype(np.int64))
     assert np.array_equal(got, ref) and np.array_equal(tr.clearance, ref)
+
+
+def _ring_problem() -> Problem:
+    """Part 0's goal at the centre of a ring of eight goals whose gaps (2.4) pass neither part
+    0 (diameter 6) nor the robot (diameter 4); inside, the robot fits next to part 0."""
+    a = 2 * np.pi * np.arange(8) / 8
+    goals = np.vstack([[40.0, 40.0], 40.0 + 11.0 * np.column_stack([np.cos(a), np.sin(a)])])
+    starts = np.column_stack([6.0 + 8.0 * np.arange(9), np.full(9, 6.0)])
+    return Problem(np.array([0, 80, 0, 80.0]), 2.0, np.array([75.0, 75.0]), np.full(9, 3.0), starts, goals, "ring")
+
+
+def test_the_pair_peel_refuses_to_wall_a_goal_in_that_contact_freedom_allows():
+    """Issue 10: with the ring placed first, part 0's goal keeps free contact directions (the
+    robot fits inside the ring) but no way in for the robot and the part: the pair peel
+    refuses that order and accepts the orders that leave a way in."""
+    from pipeline.baseline.planner import _Planner
+
+    p = _ring_problem()
+    pl = _Planner(p, Params(), None, 36, 100.0)
+    ring = np.r_[False, np.ones(8, dtype=bool)]
+    assert not pl._pair_peel_ok(ring)
+    assert pl._pair_peel_ok(~ring) and pl._pair_peel_ok(np.zeros(9, dtype=bool))
+    # the contact-freedom peel alone would accept the ring first
+    P = np.array(p.goals, dtype=float)
+    P[0] = p.starts[0]
+    pl.peels.clear()
+    assert not pl._peel_ok(P, 1)  # the last ring part, with the other seven placed
+    assert pl.peels[np.r_[False, np.ones(8, dtype=bool)].tobytes()]
+
+
+def test_the_ring_assembles_centre_first_and_safely():
+    p = _ring_problem()
+    res = plan(p)
+    check_plan(p, res)
+    assert res.success
+    placed = event_columns(res.events)["part"][1::3].astype(int)
+    assert 0 in placed
+
+
+def _corner_problem() -> Problem:
+    """Parts 1 and 2 close the box's lower-left corner (their gap, 2.8, and the walls leave
+    part 0, diameter 4, a pocket there); part 0's goal is in the open."""
+    goals = np.array([[30.0, 30.0], [3.6, 10.5], [10.5, 3.6]])
+    starts = np.array([[3.0, 3.0], [20.0, 10.0], [30.0, 10.0]])
+    return Problem(np.array([0, 40, 0, 40.0]), 2.0, np.array([35.0, 35.0]), np.array([2.0, 3.5, 3.5]),
+                   starts, goals, "corner")
+
+
+def test_a_placement_that_walls_a_part_in_among_the_placed_is_always_refused():
+    """Issue 10: placing part 2 with part 1 placed shuts part 0 in the corner for good; that is
+    refused even when placements need not be strict (the greedy plan's fallback)."""
+    from pipeline.baseline.planner import _Planner
+
+    p = _corner_problem()
+    pl = _Planner(p, Params(), None, 36, 100.0)
+    P = np.array(p.starts, dtype=float)
+    P[1] = p.goals[1]
+    for strict in (True, False):
+        pl.strict = strict
+        assert pl._walls_in(P, 2, p.goals[2])
+    P[0] = p.goals[0]  # once part 0 is out, placing part 2 walls nothing in
+    assert not pl._walls_in(P, 2, p.goals[2])
+
+
+def test_no_buffer_spot_in_a_pocket_of_placed_parts():
+    """Issue 10: with parts 1 and 2 placed, a buffer spot for part 0 in the corner they close
+    would park it for good: ``_homeward`` leaves it out, and keeps the open workspace."""
+    from pipeline.baseline.planner import _Planner
+
+    p = _corner_problem()
+    pl = _Planner(p, Params(), None, 36, 100.0)
+    P = np.array(p.starts, dtype=float)
+    P[0] = [20.0, 20.0]
+    P[1:] = p.goals[1:]
+    home = pl._homeward(P, 0)
+    node = lambda x, y: int(np.argmin(np.linalg.norm(pl.grid.nodes - [x, y], axis=1)))  # noqa: E731
+    assert not home[node(3.0, 3.0)] and home[node(20.0, 20.0)] and home[node(35.0, 5.0)]

@@ -14,10 +14,14 @@ robot in (placing a part can close the pocket the robot stands in).
 
 Placements are guarded: one is refused if the goals still to be filled could then not be
 peeled (each needs a free contact direction among the goals present and the parts placed,
-the feasibility check's goal-pocket test), if it shuts the robot in (placing a part can close
-the pocket the robot stands in), and, as long as another placement exists, if it walls a
-part still to be placed off its own goal (its disk alone, by connected components: among all
-the parts, and among the placed parts only, the walls that stay).
+the feasibility check's goal-pocket test), nor taken off one by one by the robot and the part
+together (assembly by disassembly: each towed out of its goal into the main free space,
+grasps joined where the robot can walk round, on a coarser grid: ``_pair_peel_ok``); if it
+shuts the robot in (placing a part can close the pocket the robot stands in); if it walls a
+part still to be placed off its own goal among the placed parts only (its disk alone, by
+connected components: the walls that stay); and, as long as another placement exists, if it
+does so among all the parts. Buffer spots are only where a part's disk could still slide home
+among the placed parts (``_homeward``), never in a pocket they close.
 
 When no part can reach its goal, a part that blocks one of them (covers its goal, stands
 near it or on its corridor; or the part itself, to re-grasp it from an open spot when no
@@ -73,6 +77,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.ndimage import label
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
 
 from pipeline.baseline import kernels
 from pipeline.baseline.geometry import Body, point_segment_distance, polyline_length, wall_gaps
@@ -98,6 +104,8 @@ RESULT_RESERVE_S = 0.25  # of the time limit, kept for the final survey and the 
 TOW_GRASPS = 12  # grasps of the towing graph (see _towing_graph_move)
 TOW_REGRASP_COST = 4.0  # added to the walk of each change of grasp there: fewer, longer tows
 TOW_GRAPH_TRIES = 3  # parts a search step tries the towing graph for
+PAIR_OUT_SHARE = 0.5  # a goal is out when its pair's class has this share of the largest one's nodes
+GUARD_RESOLUTION = 1.0  # the grid of the pair peel (_pair_out): a guard, so coarser than the searches'
 
 
 class _OutOfTime(Exception):
@@ -170,6 +178,7 @@ class _Planner:
         self.grid = Grid(self.box, coarse)
         self.grids = [self.grid] if coarse == self.fine else [self.grid, Grid(self.box, self.fine)]
         self.robot = Body([[0.0, 0.0]], [self.robot_radius])
+        self.guard = Grid(self.box, GUARD_RESOLUTION)  # see _pair_out
         a = 2 * np.pi * np.arange(n_angles) / n_angles
         self.units = np.column_stack([np.cos(a), np.sin(a)])
         self.time_limit = time_limit
@@ -186,6 +195,9 @@ class _Planner:
         self.history: list[tuple[np.ndarray, np.ndarray, np.ndarray, int, list[Move]]] = []  # see _attempt
         self.rng: np.random.Generator | None = None  # set by the search: perturbs the order (see _search)
         self.peels: dict[bytes, bool] = {}  # placed parts -> whether the rest can still be peeled
+        self.homes: dict[tuple[int, int, bytes], np.ndarray] = {}  # see _homeward
+        self.pair_peels: dict[tuple[int, bytes], bool] = {}  # see _pair_peel_ok
+        self.pair_outs: dict[tuple[int, bytes], bool] = {}  # see _pair_out
         self.connected: dict[tuple[int, int, bytes], bool] = {}  # see _connected
         self.node_dists: dict[tuple[int, bytes], np.ndarray] = {}  # see _node_dist
 
@@ -388,14 +400,13 @@ class _Planner:
     def _walls_in(self, P: np.ndarray, m: int, dest: np.ndarray) -> bool:
         """Whether moving part m to ``dest`` walls a part still to be placed off its goal (its
         own disk, no robot: a cheap necessary condition, by connected components of its free
-        grid nodes), among all the parts or, for a placement, among the placed parts only
-        (``_open``: the wall that will stay); never when placements need not be strict."""
-        if not self.strict:
-            return False
+        grid nodes), among all the parts (only while placements are strict) or, for a
+        placement, among the placed parts only (``_open``: the wall that will stay, refused
+        always: nothing but taking placed parts off again could open it)."""
         P2 = P.copy()
         P2[m] = dest
         rem = self.remaining(P2)
-        if any(i != m and self._connected(P, i) and not self._connected(P2, i) for i in rem):
+        if self.strict and any(i != m and self._connected(P, i) and not self._connected(P2, i) for i in rem):
             return True
         if not np.array_equal(dest, self.G[m]):
             return False
@@ -420,6 +431,23 @@ class _Planner:
             b = lab[self.grid.near(self.G[i], near)]
             self.connected[key] = bool(np.intersect1d(a[a > 0], b[b > 0]).size)
         return self.connected[key]
+
+    def _homeward(self, P: np.ndarray, k: int) -> np.ndarray:
+        """Grid nodes from which part k's disk could still slide to its goal among the placed
+        parts (the walls that stay): a buffer spot elsewhere parks it in a pocket for good."""
+        placed = self._placed(P)
+        placed[k] = False
+        key = (id(self.grid), k, placed.tobytes())
+        if key not in self.homes:
+            if len(self.homes) > 400:
+                self.homes.clear()
+            body = Body([[0.0, 0.0]], [self.R[k]])
+            free = self.grid.free(body, P[placed], self.R[placed], self.eps).reshape(self.grid.ny, self.grid.nx)
+            lab = label(free, structure=np.ones((3, 3), dtype=int))[0].ravel()
+            b = lab[self.grid.near(self.G[k], 3.0 * self.grid.res)]
+            b = np.unique(b[b > 0])
+            self.homes[key] = np.isin(lab, b) if b.size else np.ones(self.grid.n, dtype=bool)
+        return self.homes[key]
 
     def _connected(self, P: np.ndarray, i: int) -> bool:
         """Whether part i's disk alone could still slide from where it is to its goal: some
@@ -590,7 +618,7 @@ class _Planner:
         moves = []
         fields = self._tow_fields(P, k, f)
         seen: set[int] = set()
-        allowed = self._unbanned(k)
+        allowed = self._unbanned(k) & self._homeward(P, k)
         for mask in self._spot_masks(P, k, j):
             mask = mask & allowed
             found = []
@@ -715,7 +743,7 @@ class _Planner:
             which = np.argmin(cost, axis=0)
             D = cost[which, np.arange(self.grid.n)]
             spots: list[int] = []
-            allowed = self._unbanned(k)
+            allowed = self._unbanned(k) & self._homeward(P, k)
             for mask in self._off_goals(P, k, rem):
                 spots += [x for x in self._spread_spots(D, mask & allowed, k) if x not in spots]
             for spot in spots:
@@ -954,7 +982,77 @@ class _Planner:
                 present[off] = False
                 todo = [i for i in todo if i not in off]
             self.peels[key] = not todo
-        return self.peels[key]
+        return self.peels[key] and self._pair_peel_ok(placed)
+
+    def _pair_peel_ok(self, placed: np.ndarray) -> bool:
+        """Assembly by disassembly, for the pair: whether the goals not in ``placed`` can be
+        taken off one by one, each towed out of its goal (``_pair_out``) among the goals still
+        present and the placed parts. Then every one of them has a way in among the placed
+        parts, in the reverse order; the contact-freedom peel above only asks for a free
+        direction at the goal, not for a way out for the robot and the part together."""
+        key = (id(self.grid), placed.tobytes())
+        if key not in self.pair_peels:
+            present = np.ones(self.n, dtype=bool)
+            todo = np.flatnonzero(~placed).tolist()
+            while todo:  # taking parts off only frees the others: peel all that can go at once
+                off = [i for i in todo if self._pair_out(i, present)]
+                if not off:
+                    break
+                present[off] = False
+                todo = [i for i in todo if i not in off]
+            self.pair_peels[key] = not todo
+        return self.pair_peels[key]
+
+    def _pair_out(self, i: int, present: np.ndarray) -> bool:
+        """Whether the pair, part i at its goal with some grasp, lies in the main part of its
+        free space among the goals of ``present``: a class of at least half the largest one's
+        nodes, where a class joins the components of the TOW_GRASPS grasp layers that the robot
+        can walk round between (as ``_towing_graph_move`` links them), so that a workspace cut
+        into strips for any one grasp still counts as one."""
+        key = (i, present.tobytes())
+        if key not in self.pair_outs:
+            self._tick()
+            self.pair_outs[key] = self._pair_classes(i, present)
+        return self.pair_outs[key]
+
+    def _pair_classes(self, i: int, present: np.ndarray) -> bool:
+        mask = present.copy()
+        mask[i] = False
+        C, RC = self.G[mask], self.R[mask]
+        grid, K = self.guard, TOW_GRASPS
+        rho = self.robot_radius + self.R[i] + self.gap
+        a = 2 * np.pi * np.arange(K) / K
+        offs = rho * np.column_stack([np.cos(a), np.sin(a)])
+        b = a + np.pi / K
+        corners = rho / math.cos(np.pi / K) * np.column_stack([np.cos(b), np.sin(b)])
+        layers = [grid.free(Body(np.vstack([(0.0, 0.0), o]), [self.R[i], self.robot_radius]), C, RC, self.eps)
+                  for o in offs]
+        near = grid.near(self.G[i], 3.0 * grid.res)
+        if not any(layer[near].any() for layer in layers):
+            return False
+        labs, base = [], 0
+        for layer in layers:
+            lab, count = label(layer.reshape(grid.ny, grid.nx), structure=np.ones((3, 3), dtype=int))
+            lab = lab.ravel()
+            labs.append(np.where(lab > 0, lab + base, 0))
+            base += count
+        us, vs = [], []
+        for k, c in enumerate(corners):
+            k2 = (k + 1) % K
+            link = layers[k] & layers[k2]
+            if link.any():
+                link &= grid.free(Body([c], [self.robot_radius]), C, RC, self.eps)
+                us.append(labs[k][link])
+                vs.append(labs[k2][link])
+        u = np.concatenate(us) if us else np.zeros(0, dtype=np.int64)
+        v = np.concatenate(vs) if vs else np.zeros(0, dtype=np.int64)
+        g = coo_matrix((np.ones(u.size, dtype=np.int8), (u, v)), shape=(base + 1, base + 1)).tocsr()
+        roots = connected_components(g, directed=False)[1]
+        L = np.concatenate(labs)
+        size = np.bincount(roots[L[L > 0]], minlength=base + 1)
+        here = np.concatenate([lab[near] for lab in labs])
+        here = np.unique(roots[here[here > 0]])
+        return bool(here.size) and size[here].max() >= PAIR_OUT_SHARE * size.max()
 
     # ------------------------------------------------------------------ the loop
 
