@@ -3,9 +3,10 @@
 Run: ``python benchmarks/bench_planner.py`` (about two minutes on one idle core). Plans the same
 hard-benchmark instances (N = 20, fill 0.10: the greedy plan assembles them, so the plans
 do not depend on the time limit) twice: with ``pipeline.baseline.kernels`` as shipped, then
-with ``Grid.free``, ``Grid.search``, ``segments_clear`` and the layout's clearance swapped back
-for their NumPy definitions. Checks that both give the same plans (trace and events, bit for
-bit) and writes the CPU times to ``benchmarks/planner.md``.
+with ``Grid.free``, ``Grid.search`` (SciPy's Dijkstra on a built graph), ``Grid.near``,
+``segments_clear``, ``Body.clear``, the pair peel's classes and the layout's clearance swapped
+back for their NumPy and SciPy definitions. Checks that both give the same plans (trace and
+events, bit for bit) and writes the CPU times to the first section of ``benchmarks/planner.md``.
 """
 
 from __future__ import annotations
@@ -51,7 +52,10 @@ def numpy_definitions() -> None:
 
     grid.Grid.free = grid.Grid.free_numpy
     grid.Grid.search = search
+    grid.Grid.near = grid.Grid.near_numpy
     geometry.segments_clear = geometry.segments_clear_numpy
+    geometry.Body.clear = geometry.Body.clear_numpy
+    planner._Planner._pair_classes = planner._Planner._pair_classes_numpy
     kernels.trace_clearance = trace_clearance
 
 
@@ -81,7 +85,10 @@ def main() -> None:
         f"Same plans (trace and events, bit for bit): {same}.",
         "",
     ])
-    (HERE / "planner.md").write_text(text, encoding="utf-8")
+    out = HERE / "planner.md"
+    old = out.read_text(encoding="utf-8") if out.exists() else ""
+    rest = old[old.find("\n# ", 1) + 1:] if "\n# " in old else ""  # the sections other benchmarks write
+    out.write_text(text + ("\n" + rest if rest else ""), encoding="utf-8")
     print(text)
     if not same:
         raise SystemExit("the compiled loops changed a plan")

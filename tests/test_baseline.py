@@ -305,12 +305,42 @@ def test_compiled_grid_loops_match_their_numpy_definitions(seed):
         ref = g.graph_numpy(free, (src, w))
         assert np.array_equal(data, ref.data) and np.array_equal(indices, ref.indices)
         assert np.array_equal(indptr, ref.indptr)
+        # the compiled Dijkstra on the implicit grid: SciPy's on that graph, predecessors and all,
+        # also where paths tie (weights in halves) and under a distance limit
+        for w_, limit in ((w, np.inf), (np.round(w * 2) / 2 + 1e-12, np.inf), (w, float(rng.uniform(2, 30)))):
+            got, ref = g.search(free, (src, w_), limit), g.search_scipy(free, (src, w_), limit)
+            assert np.array_equal(got.dist, ref.dist) and np.array_equal(got.pred, ref.pred)
+            assert got.pred.dtype == ref.pred.dtype
     a = rng.uniform(0, side, (50, 2))
     bb = a + rng.normal(scale=5, size=(50, 2))
     rad = float(rng.uniform(0.5, 4))
     for a_ in (a, a[:1]):
         assert np.array_equal(segments_clear(a_, bb, rad, C, RC, g.box, 0.05),
                               segments_clear_numpy(a_, bb, rad, C, RC, g.box, 0.05))
+        assert np.array_equal(body.clear(a_, bb, C, RC, g.box, 0.05), body.clear_numpy(a_, bb, C, RC, g.box, 0.05))
+    for p_ in (*a[:10], g.nodes[int(rng.integers(g.n))], np.array([-3.0, side + 1])):
+        r_ = float(rng.choice([g.res, 1.5 * g.res, 3 * g.res, rng.uniform(0, 12)]))
+        assert np.array_equal(g.near(p_, r_), g.near_numpy(p_, r_))
+
+
+@pytest.mark.parametrize("run_id", ["n08-d0.35-f0.200-compact-01", "n20-d0.35-f0.200-compact-04"])
+def test_compiled_pair_peel_matches_its_definition(run_id):
+    """The pair peel's one labelling and union-find answer as the per-grasp labels and the
+    components of their links do, for random sets of goals present."""
+    from pipeline.baseline.planner import _Planner
+
+    spec = {r.run_id: r for r in load_study("hard").runs}[run_id]
+    pl = _Planner(spec.problem, spec.params, None, 36, 100.0)
+    rng = np.random.default_rng(5)
+    answers = set()
+    for _ in range(40):
+        present = rng.random(pl.n) < rng.uniform(0.2, 1.0)
+        i = int(rng.integers(pl.n))
+        present[i] = True
+        got = pl._pair_classes(i, present)
+        assert got == pl._pair_classes_numpy(i, present)
+        answers.add(got)
+    assert answers == {True, False}  # both answers were exercised
 
 
 def test_compiled_trace_clearance_matches_trajectory_clearance():

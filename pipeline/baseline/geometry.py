@@ -93,11 +93,22 @@ class Body:
 
     def clear(self, a: np.ndarray, b: np.ndarray, centres: np.ndarray, radii: np.ndarray,
               box: np.ndarray, eps: float) -> np.ndarray:
-        """``segments_clear`` for every disk of the body; a, b are reference points (M, 2)."""
+        """``segments_clear`` for every disk of the body; a, b are reference points (M, 2)
+        (compiled: ``clear_numpy``)."""
+        a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
+        a, b = np.atleast_2d(a), np.atleast_2d(b)
+        shape = np.broadcast_shapes(a.shape, b.shape)
+        a, b = np.ascontiguousarray(np.broadcast_to(a, shape)), np.ascontiguousarray(np.broadcast_to(b, shape))
+        return kernels.body_clear(a, b, self.offsets, self.radii, np.asarray(centres, dtype=np.float64).reshape(-1, 2),
+                                  np.asarray(radii, dtype=np.float64), np.asarray(box, dtype=np.float64), float(eps))
+
+    def clear_numpy(self, a: np.ndarray, b: np.ndarray, centres: np.ndarray, radii: np.ndarray,
+                    box: np.ndarray, eps: float) -> np.ndarray:
+        """``clear`` in NumPy, disk by disk: its definition."""
         a, b = np.atleast_2d(a), np.atleast_2d(b)
         ok = np.ones(max(a.shape[0], b.shape[0]), dtype=bool)
         for off, rad in zip(self.offsets, self.radii):
-            ok &= segments_clear(a + off, b + off, float(rad), centres, radii, box, eps)
+            ok &= segments_clear_numpy(a + off, b + off, float(rad), centres, radii, box, eps)
         return ok
 
     def gaps(self, p: np.ndarray, centres: np.ndarray, radii: np.ndarray, box: np.ndarray) -> np.ndarray:

@@ -104,7 +104,11 @@ class Grid:
         return max(int(np.floor((lo - origin) / self.res)), 0), min(int(np.ceil((hi - origin) / self.res)) + 1, count)
 
     def near(self, p: np.ndarray, radius: float) -> np.ndarray:
-        """Indices of the nodes within ``radius`` of ``p``."""
+        """Indices of the nodes within ``radius`` of ``p`` (compiled: ``near_numpy``)."""
+        return kernels.near_nodes(self.xs, self.ys, self.box, self.res, float(p[0]), float(p[1]), float(radius))
+
+    def near_numpy(self, p: np.ndarray, radius: float) -> np.ndarray:
+        """``near`` in NumPy: its definition."""
         i0, i1 = self._span(p[0] - radius, p[0] + radius, self.box[0], self.nx)
         j0, j1 = self._span(p[1] - radius, p[1] + radius, self.box[2], self.ny)
         idx = (np.arange(j0, j1)[:, None] * self.nx + np.arange(i0, i1)[None, :]).ravel()
@@ -121,13 +125,21 @@ class Grid:
         return idx, np.maximum(np.linalg.norm(self.nodes[idx] - p, axis=1), 1e-12)
 
     def search(self, free: np.ndarray, sources: tuple[np.ndarray, np.ndarray], limit: float = np.inf) -> Search:
-        """Dijkstra over the free nodes from a virtual source joined to ``sources``."""
+        """Dijkstra over the free nodes from a virtual source joined to ``sources``: SciPy's
+        (``search_scipy``), compiled on the implicit grid, with no graph built."""
+        dist, pred = kernels.dijkstra_grid(free, self.nx, self.ny, self._dy, self._dx, self._w8,
+                                           np.asarray(sources[0], dtype=np.int64),
+                                           np.asarray(sources[1], dtype=np.float64), float(limit))
+        self.evaluations += int(np.isfinite(dist).sum())
+        return Search(dist, pred, self.n)
+
+    def search_scipy(self, free: np.ndarray, sources: tuple[np.ndarray, np.ndarray], limit: float = np.inf) -> Search:
+        """``search`` as SciPy's Dijkstra on the graph ``kernels.graph`` builds: its definition."""
         data, indices, indptr = kernels.graph(free, self.nx, self.ny, self._dy, self._dx, self._w8,
                                               np.asarray(sources[0], dtype=np.int64),
                                               np.asarray(sources[1], dtype=np.float64))
         g = csr_matrix((data, indices, indptr), shape=(self.n + 1, self.n + 1))
         dist, pred = dijkstra(g, directed=True, indices=self.n, return_predecessors=True, limit=limit)
-        self.evaluations += int(np.isfinite(dist).sum())
         return Search(dist, pred, self.n)
 
     def graph_numpy(self, free: np.ndarray, sources: tuple[np.ndarray, np.ndarray]) -> csr_matrix:

@@ -57,6 +57,70 @@ def free_nodes(xs: np.ndarray, ys: np.ndarray, box: np.ndarray, res: float, offs
 
 
 @njit(cache=True, nogil=True)
+def near_nodes(xs: np.ndarray, ys: np.ndarray, box: np.ndarray, res: float, px: float, py: float,
+               radius: float) -> np.ndarray:
+    """``Grid.near``: indices of the nodes within ``radius`` of (px, py), row by row."""
+    nx, ny = xs.size, ys.size
+    i0, i1 = _span(px - radius, px + radius, box[0], res, nx)
+    j0, j1 = _span(py - radius, py + radius, box[2], res, ny)
+    out = np.empty(max(i1 - i0, 0) * max(j1 - j0, 0), dtype=np.int64)
+    k = 0
+    for j in range(j0, j1):
+        dy = ys[j] - py
+        for i in range(i0, i1):
+            dx = xs[i] - px
+            if math.sqrt(dx * dx + dy * dy) <= radius:
+                out[k] = j * nx + i
+                k += 1
+    return out[:k]
+
+
+@njit(cache=True, nogil=True)
+def _root(parent: np.ndarray, v: int) -> int:
+    while parent[v] != v:
+        parent[v] = parent[parent[v]]
+        v = parent[v]
+    return v
+
+
+@njit(cache=True, nogil=True)
+def _join(parent: np.ndarray, a: int, b: int) -> None:
+    a, b = _root(parent, a), _root(parent, b)
+    if a != b:
+        parent[max(a, b)] = min(a, b)
+
+
+@njit(cache=True, nogil=True)
+def main_class(labels: np.ndarray, count: int, links: np.ndarray, near: np.ndarray, share: float) -> bool:
+    """Whether a labelled node of ``near``, in some layer, lies in a class of at least ``share``
+    of the largest class's nodes. ``labels`` (K, n) are the layers' 8-connected components
+    (1..count, 0 where not free, numbered across layers); a class joins the components of node
+    v in layers k and k + 1 (mod K) wherever ``links[k, v]`` (the planner's pair peel)."""
+    K, n = labels.shape
+    parent = np.arange(count + 1)
+    nodes = np.zeros(count + 1, dtype=np.int64)
+    for k in range(K):
+        k2 = (k + 1) % K
+        for v in range(n):
+            a = labels[k, v]
+            if a:
+                nodes[a] += 1
+                if links[k, v]:
+                    _join(parent, a, labels[k2, v])
+    size = np.zeros(count + 1, dtype=np.int64)
+    for c in range(1, count + 1):
+        size[_root(parent, c)] += nodes[c]
+    largest = size.max()
+    best = 0
+    for k in range(K):
+        for v in near:
+            a = labels[k, v]
+            if a:
+                best = max(best, size[_root(parent, a)])
+    return best > 0 and best >= share * largest
+
+
+@njit(cache=True, nogil=True)
 def graph(free: np.ndarray, nx: int, ny: int, dy: np.ndarray, dx: np.ndarray, w: np.ndarray,
           src: np.ndarray, src_w: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """CSR arrays (data, indices, indptr) of the 8-connected graph over the free nodes plus a
@@ -89,32 +153,133 @@ def graph(free: np.ndarray, nx: int, ny: int, dy: np.ndarray, dx: np.ndarray, w:
 
 
 @njit(cache=True, nogil=True)
+def _before(d1: float, i1: int, d2: float, i2: int) -> bool:
+    """Heap order: nearer first, and of two as near, the higher index (SciPy's queue of
+    (-distance, index) pairs, a max-heap)."""
+    return d1 < d2 or (d1 == d2 and i1 > i2)
+
+
+@njit(cache=True, nogil=True)
+def dijkstra_grid(free: np.ndarray, nx: int, ny: int, dy: np.ndarray, dx: np.ndarray, w: np.ndarray,
+                  src: np.ndarray, src_w: np.ndarray, limit: float) -> tuple[np.ndarray, np.ndarray]:
+    """``dijkstra(csr_matrix(graph(...)), indices=nx * ny, return_predecessors=True, limit=limit)``
+    without building the graph: distances (inf where unreached) and predecessors (int32, -9999
+    where none), bit for bit. SciPy (>= 1.15) settles nodes from a lazy priority queue in a
+    total order, (distance, -index), so the same order gives the same predecessors where
+    paths tie, whatever the queue's inner layout."""
+    n = nx * ny
+    dist = np.full(n + 1, np.inf)
+    pred = np.full(n + 1, -9999, dtype=np.int32)
+    cap = 8 * n + src.size + 1
+    hd = np.empty(cap)
+    hi = np.empty(cap, dtype=np.int64)
+    size = 1
+    hd[0], hi[0] = 0.0, n
+    dist[n] = 0.0
+    while size:
+        d, v = hd[0], hi[0]
+        size -= 1
+        if size:  # the last entry to the root, sifted down
+            ld, li = hd[size], hi[size]
+            j = 0
+            while True:
+                c = 2 * j + 1
+                if c >= size:
+                    break
+                if c + 1 < size and _before(hd[c + 1], hi[c + 1], hd[c], hi[c]):
+                    c += 1
+                if not _before(hd[c], hi[c], ld, li):
+                    break
+                hd[j], hi[j] = hd[c], hi[c]
+                j = c
+            hd[j], hi[j] = ld, li
+        if dist[v] < d:  # stale: v was settled nearer
+            continue
+        if v == n:
+            count = src.size
+        elif free[v]:
+            count = dy.size
+        else:
+            count = 0
+        y, x = v // nx, v % nx
+        for k in range(count):
+            if v == n:
+                u, wk = src[k], src_w[k]
+            else:
+                yy, xx = y + dy[k], x + dx[k]
+                if not (0 <= yy < ny and 0 <= xx < nx):
+                    continue
+                u = yy * nx + xx
+                if not free[u]:
+                    continue
+                wk = w[k]
+            nv = d + wk
+            if nv <= limit and dist[u] > nv:
+                dist[u] = nv
+                pred[u] = v
+                j = size  # push, sifted up
+                size += 1
+                while j:
+                    p = (j - 1) // 2
+                    if not _before(nv, u, hd[p], hi[p]):
+                        break
+                    hd[j], hi[j] = hd[p], hi[p]
+                    j = p
+                hd[j], hi[j] = nv, u
+    return dist, pred
+
+
+@njit(cache=True, nogil=True)
+def _segment_clear(ax: float, ay: float, bx: float, by: float, radius: float, centres: np.ndarray,
+                   radii: np.ndarray, box: np.ndarray, eps: float) -> bool:
+    wa = min(min(ax - box[0], box[1] - ax), min(ay - box[2], box[3] - ay)) - radius
+    wb = min(min(bx - box[0], box[1] - bx), min(by - box[2], box[3] - by)) - radius
+    ok = wa > 0 and wb > 0
+    ddx, ddy = bx - ax, by - ay
+    ll = ddx * ddx + ddy * ddy
+    for k in range(radii.size):
+        if not ok:
+            break
+        reach = radii[k] + radius
+        wx, wy = centres[k, 0] - ax, centres[k, 1] - ay
+        ga = math.sqrt(wx * wx + wy * wy) - reach
+        ex, ey = wx - ddx, wy - ddy
+        gb = math.sqrt(ex * ex + ey * ey) - reach
+        t = (wx * ddx + wy * ddy) / max(ll, 1e-300)
+        t = min(max(t, 0.0), 1.0)
+        px, py = wx - t * ddx, wy - t * ddy
+        seg = math.sqrt(px * px + py * py) - reach
+        th = min(eps, 0.5 * min(ga, gb))
+        ok = ga > 0 and gb > 0 and seg > th
+    return ok
+
+
+@njit(cache=True, nogil=True)
 def segments_clear(a: np.ndarray, b: np.ndarray, radius: float, centres: np.ndarray, radii: np.ndarray,
                    box: np.ndarray, eps: float) -> np.ndarray:
     """``geometry.segments_clear``, a loop over segments and disks instead of (M, K) arrays."""
     m = a.shape[0]
     out = np.empty(m, dtype=np.bool_)
     for s in range(m):
-        ax, ay, bx, by = a[s, 0], a[s, 1], b[s, 0], b[s, 1]
-        wa = min(min(ax - box[0], box[1] - ax), min(ay - box[2], box[3] - ay)) - radius
-        wb = min(min(bx - box[0], box[1] - bx), min(by - box[2], box[3] - by)) - radius
-        ok = wa > 0 and wb > 0
-        ddx, ddy = bx - ax, by - ay
-        ll = ddx * ddx + ddy * ddy
-        for k in range(radii.size):
-            if not ok:
+        out[s] = _segment_clear(a[s, 0], a[s, 1], b[s, 0], b[s, 1], radius, centres, radii, box, eps)
+    return out
+
+
+@njit(cache=True, nogil=True)
+def body_clear(a: np.ndarray, b: np.ndarray, offsets: np.ndarray, body_radii: np.ndarray, centres: np.ndarray,
+               radii: np.ndarray, box: np.ndarray, eps: float) -> np.ndarray:
+    """``Body.clear``: ``segments_clear`` for each disk of a body (its ends shifted by the disk's
+    offset, as ``a + off`` does), all in one call."""
+    m = a.shape[0]
+    out = np.empty(m, dtype=np.bool_)
+    for s in range(m):
+        ok = True
+        for d in range(body_radii.size):
+            ox, oy = offsets[d, 0], offsets[d, 1]
+            if not _segment_clear(a[s, 0] + ox, a[s, 1] + oy, b[s, 0] + ox, b[s, 1] + oy, body_radii[d],
+                                  centres, radii, box, eps):
+                ok = False
                 break
-            reach = radii[k] + radius
-            wx, wy = centres[k, 0] - ax, centres[k, 1] - ay
-            ga = math.sqrt(wx * wx + wy * wy) - reach
-            ex, ey = wx - ddx, wy - ddy
-            gb = math.sqrt(ex * ex + ey * ey) - reach
-            t = (wx * ddx + wy * ddy) / max(ll, 1e-300)
-            t = min(max(t, 0.0), 1.0)
-            px, py = wx - t * ddx, wy - t * ddy
-            seg = math.sqrt(px * px + py * py) - reach
-            th = min(eps, 0.5 * min(ga, gb))
-            ok = ga > 0 and gb > 0 and seg > th
         out[s] = ok
     return out
 

@@ -108,6 +108,10 @@ PAIR_OUT_SHARE = 0.5  # a goal is out when its pair's class has this share of th
 GUARD_RESOLUTION = 1.0  # the grid of the pair peel (_pair_out): a guard, so coarser than the searches'
 
 
+_IN_LAYER = np.zeros((3, 3, 3), dtype=int)  # scipy.ndimage.label's structure: 8-neighbours in a layer only
+_IN_LAYER[1] = 1
+
+
 class _OutOfTime(Exception):
     pass
 
@@ -1015,7 +1019,12 @@ class _Planner:
             self.pair_outs[key] = self._pair_classes(i, present)
         return self.pair_outs[key]
 
-    def _pair_classes(self, i: int, present: np.ndarray) -> bool:
+    def _pair_layers(self, i: int,
+                     present: np.ndarray) -> tuple[list[np.ndarray], list[np.ndarray], np.ndarray] | None:
+        """The pair peel's grids: for each of the TOW_GRASPS grasps, where the pair (part i, the
+        robot at that grasp) fits among the goals of ``present`` (i's own excepted); for each
+        grasp k, where it fits with both grasps k and k + 1 and the robot can walk round between
+        them; the guard grid's nodes near i's goal. None when no grasp fits there."""
         mask = present.copy()
         mask[i] = False
         C, RC = self.G[mask], self.R[mask]
@@ -1029,7 +1038,33 @@ class _Planner:
                   for o in offs]
         near = grid.near(self.G[i], 3.0 * grid.res)
         if not any(layer[near].any() for layer in layers):
+            return None
+        links = []
+        for k, c in enumerate(corners):
+            link = layers[k] & layers[(k + 1) % K]
+            if link.any():
+                link &= grid.free(Body([c], [self.robot_radius]), C, RC, self.eps)
+            links.append(link)
+        return layers, links, near
+
+    def _pair_classes(self, i: int, present: np.ndarray) -> bool:
+        got = self._pair_layers(i, present)
+        if got is None:
             return False
+        layers, links, near = got
+        grid = self.guard
+        # one labelling of the stacked layers, 8-connected within each layer only
+        labels, count = label(np.stack(layers).reshape(len(layers), grid.ny, grid.nx), structure=_IN_LAYER)
+        return kernels.main_class(labels.reshape(len(layers), grid.n), count, np.stack(links), near, PAIR_OUT_SHARE)
+
+    def _pair_classes_numpy(self, i: int, present: np.ndarray) -> bool:
+        """``_pair_classes`` by ``scipy.ndimage.label`` per grasp layer and the components of
+        the links between them: its definition."""
+        got = self._pair_layers(i, present)
+        if got is None:
+            return False
+        layers, links, near = got
+        grid, K = self.guard, TOW_GRASPS
         labs, base = [], 0
         for layer in layers:
             lab, count = label(layer.reshape(grid.ny, grid.nx), structure=np.ones((3, 3), dtype=int))
@@ -1037,13 +1072,10 @@ class _Planner:
             labs.append(np.where(lab > 0, lab + base, 0))
             base += count
         us, vs = [], []
-        for k, c in enumerate(corners):
-            k2 = (k + 1) % K
-            link = layers[k] & layers[k2]
+        for k, link in enumerate(links):
             if link.any():
-                link &= grid.free(Body([c], [self.robot_radius]), C, RC, self.eps)
                 us.append(labs[k][link])
-                vs.append(labs[k2][link])
+                vs.append(labs[(k + 1) % K][link])
         u = np.concatenate(us) if us else np.zeros(0, dtype=np.int64)
         v = np.concatenate(vs) if vs else np.zeros(0, dtype=np.int64)
         g = coo_matrix((np.ones(u.size, dtype=np.int8), (u, v)), shape=(base + 1, base + 1)).tocsr()
