@@ -318,6 +318,12 @@ def test_compiled_grid_loops_match_their_numpy_definitions(seed):
         assert np.array_equal(segments_clear(a_, bb, rad, C, RC, g.box, 0.05),
                               segments_clear_numpy(a_, bb, rad, C, RC, g.box, 0.05))
         assert np.array_equal(body.clear(a_, bb, C, RC, g.box, 0.05), body.clear_numpy(a_, bb, C, RC, g.box, 0.05))
+    for a_, b_ in ((a[0], bb), (a, bb[0]), (a[0], bb[:0])):  # one point against many, and against none
+        got = body.clear(a_, b_, C, RC, g.box, 0.05)
+        assert np.array_equal(got, body.clear_numpy(a_, b_, C, RC, g.box, 0.05))
+        assert np.array_equal(got, body.clear(np.broadcast_to(a_, np.broadcast_shapes(np.shape(a_), np.shape(b_))),
+                                              np.broadcast_to(b_, np.broadcast_shapes(np.shape(a_), np.shape(b_))),
+                                              C, RC, g.box, 0.05))
     for p_ in (*a[:10], g.nodes[int(rng.integers(g.n))], np.array([-3.0, side + 1])):
         r_ = float(rng.choice([g.res, 1.5 * g.res, 3 * g.res, rng.uniform(0, 12)]))
         assert np.array_equal(g.near(p_, r_), g.near_numpy(p_, r_))

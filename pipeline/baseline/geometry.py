@@ -95,10 +95,10 @@ class Body:
               box: np.ndarray, eps: float) -> np.ndarray:
         """``segments_clear`` for every disk of the body; a, b are reference points (M, 2)
         (compiled: ``clear_numpy``)."""
-        a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
-        a, b = np.atleast_2d(a), np.atleast_2d(b)
-        shape = np.broadcast_shapes(a.shape, b.shape)
-        a, b = np.ascontiguousarray(np.broadcast_to(a, shape)), np.ascontiguousarray(np.broadcast_to(b, shape))
+        a = np.ascontiguousarray(a, dtype=np.float64).reshape(-1, 2)
+        b = np.ascontiguousarray(b, dtype=np.float64).reshape(-1, 2)
+        if a.shape[0] != b.shape[0] and 1 not in (a.shape[0], b.shape[0]):
+            raise ValueError(f"segments: {a.shape[0]} starts and {b.shape[0]} ends")
         return kernels.body_clear(a, b, self.offsets, self.radii, np.asarray(centres, dtype=np.float64).reshape(-1, 2),
                                   np.asarray(radii, dtype=np.float64), np.asarray(box, dtype=np.float64), float(eps))
 
@@ -106,7 +106,7 @@ class Body:
                     box: np.ndarray, eps: float) -> np.ndarray:
         """``clear`` in NumPy, disk by disk: its definition."""
         a, b = np.atleast_2d(a), np.atleast_2d(b)
-        ok = np.ones(max(a.shape[0], b.shape[0]), dtype=bool)
+        ok = np.ones(np.broadcast_shapes(a.shape, b.shape)[0], dtype=bool)
         for off, rad in zip(self.offsets, self.radii):
             ok &= segments_clear_numpy(a + off, b + off, float(rad), centres, radii, box, eps)
         return ok

@@ -24,7 +24,7 @@ from scipy.sparse.csgraph import dijkstra
 from pipeline.baseline import kernels
 from pipeline.baseline.geometry import Body
 
-Visible = Callable[[np.ndarray, np.ndarray], np.ndarray]  # exact test of segments a->b, (M, 2) each
+Visible = Callable[[np.ndarray, np.ndarray], np.ndarray]  # exact test of segments a->b, (M, 2) or one point each
 _NEIGHBOURS = ((0, 1), (1, 0), (1, 1), (1, -1), (0, -1), (-1, 0), (-1, -1), (-1, 1))  # (dy, dx)
 
 
@@ -120,7 +120,7 @@ class Grid:
         idx = self.near(p, radius if radius is not None else 3.0 * self.res)
         idx = idx[free[idx]]
         if idx.size:
-            idx = idx[visible(np.broadcast_to(p, (idx.size, 2)), self.nodes[idx])]
+            idx = idx[visible(p, self.nodes[idx])]
         # a zero-length edge would read as "no edge" in a sparse matrix
         return idx, np.maximum(np.linalg.norm(self.nodes[idx] - p, axis=1), 1e-12)
 
@@ -227,7 +227,7 @@ def shortcut(points: np.ndarray, visible: Visible) -> np.ndarray | None:
     i, last = 0, len(points) - 1
     while i < last:
         cand = np.arange(i + 1, last + 1)
-        ok = visible(np.broadcast_to(points[i], (cand.size, 2)), points[cand])
+        ok = visible(points[i], points[cand])
         if not ok.any():
             return None
         i = int(cand[np.flatnonzero(ok)[-1]])

@@ -269,14 +269,16 @@ def segments_clear(a: np.ndarray, b: np.ndarray, radius: float, centres: np.ndar
 def body_clear(a: np.ndarray, b: np.ndarray, offsets: np.ndarray, body_radii: np.ndarray, centres: np.ndarray,
                radii: np.ndarray, box: np.ndarray, eps: float) -> np.ndarray:
     """``Body.clear``: ``segments_clear`` for each disk of a body (its ends shifted by the disk's
-    offset, as ``a + off`` does), all in one call."""
-    m = a.shape[0]
+    offset, as ``a + off`` does), all in one call; a or b may be one row, broadcast."""
+    m = 0 if min(a.shape[0], b.shape[0]) == 0 else max(a.shape[0], b.shape[0])
     out = np.empty(m, dtype=np.bool_)
     for s in range(m):
+        sa = s if a.shape[0] > 1 else 0
+        sb = s if b.shape[0] > 1 else 0
         ok = True
         for d in range(body_radii.size):
             ox, oy = offsets[d, 0], offsets[d, 1]
-            if not _segment_clear(a[s, 0] + ox, a[s, 1] + oy, b[s, 0] + ox, b[s, 1] + oy, body_radii[d],
+            if not _segment_clear(a[sa, 0] + ox, a[sa, 1] + oy, b[sb, 0] + ox, b[sb, 1] + oy, body_radii[d],
                                   centres, radii, box, eps):
                 ok = False
                 break

@@ -241,7 +241,7 @@ class _Planner:
         vis = self._robot_vis(f.P)
         cost = np.full(len(q), np.inf)
         node = np.full(len(q), -1)
-        direct = vis(np.broadcast_to(f.r, q.shape), q)
+        direct = vis(f.r, q)
         cost[direct] = np.linalg.norm(q[direct] - f.r, axis=1)
         rest = np.flatnonzero(~direct)
         if rest.size:
