@@ -1,9 +1,10 @@
-"""The planner's compiled grid loops against the NumPy definitions they replace (issue 10).
+"""The planner's compiled grid loops and memo against the NumPy definitions they replace (issue 10).
 
 Run: ``python benchmarks/bench_planner.py`` (about two minutes on one idle core). Plans the same
 hard-benchmark instances (N = 20, fill 0.10: the greedy plan assembles them, so the plans
 do not depend on the time limit) twice: with ``pipeline.baseline.kernels`` as shipped, then
-with ``Grid.free``, ``Grid.search`` (SciPy's Dijkstra on a built graph), ``Grid.near``,
+with ``Grid.free``, ``Grid.search`` (SciPy's Dijkstra on a built graph), ``Grid.components``
+(each without the grid's memo), ``Grid.near``,
 ``segments_clear``, ``Body.clear``, the pair peel's classes and the layout's clearance swapped
 back for their NumPy and SciPy definitions. Checks that both give the same plans (trace and
 events, bit for bit) and writes the CPU times to the first section of ``benchmarks/planner.md``.
@@ -35,6 +36,7 @@ def plan_all(specs) -> tuple[dict, dict]:
 
 
 def numpy_definitions() -> None:
+    from scipy.ndimage import label
     from scipy.sparse.csgraph import dijkstra
 
     def search(self, free, sources, limit=np.inf):
@@ -50,7 +52,11 @@ def numpy_definitions() -> None:
         p.box, p.radii, p.robot_radius = box, radii, rho
         return clearance(p, robot, parts, mated)
 
+    def components(self, free):
+        return label(np.asarray(free).reshape(self.ny, self.nx), structure=np.ones((3, 3), dtype=int))[0].ravel()
+
     grid.Grid.free = grid.Grid.free_numpy
+    grid.Grid.components = components
     grid.Grid.search = search
     grid.Grid.near = grid.Grid.near_numpy
     geometry.segments_clear = geometry.segments_clear_numpy

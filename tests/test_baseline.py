@@ -329,6 +329,47 @@ def test_compiled_grid_loops_match_their_numpy_definitions(seed):
         assert np.array_equal(g.near(p_, r_), g.near_numpy(p_, r_))
 
 
+def test_the_grid_memo_answers_as_a_fresh_grid_and_counts_every_search():
+    """Free masks, searches and labels are memoized (the search revisits states). A repeat gives
+    the same bits, read-only, and counts its settled nodes again, so the search's work limits,
+    and with them its plans, do not depend on the memo; the memo stays within its byte budget."""
+    from scipy.ndimage import label
+
+    from pipeline.baseline import grid as grid_mod
+    from pipeline.baseline.geometry import Body
+    from pipeline.baseline.grid import Grid
+
+    rng = np.random.default_rng(3)
+    box = np.array([0.0, 40.0, 0.0, 30.0])
+    g, fresh = Grid(box, 0.5), Grid(box, 0.5)
+    C, RC = rng.uniform(0, 40, (8, 2)), rng.uniform(1, 4, 8)
+    body = Body([[0.0, 0.0]], [2.0])
+    free = g.free(body, C, RC, 0.05)
+    assert not free.flags.writeable and g.free(body, C, RC, 0.05) is free
+    assert np.array_equal(free, fresh.free(body, C, RC, 0.05))
+    src = (np.flatnonzero(free)[:3], np.array([0.5, 0.7, 0.2]))
+    first = g.search(free, src)
+    once = g.evaluations
+    assert once == int(np.isfinite(first.dist).sum()) > 0
+    again = g.search(free.copy(), (src[0].copy(), src[1].copy()))
+    assert again is first and g.evaluations == 2 * once
+    assert not first.dist.flags.writeable and not first.pred.flags.writeable
+    ref = fresh.search(free, src)
+    assert np.array_equal(first.dist, ref.dist) and np.array_equal(first.pred, ref.pred)
+    with pytest.raises(ValueError):
+        first.dist[0] = 0.0
+    lab = g.components(free)
+    assert np.array_equal(lab, label(free.reshape(g.ny, g.nx), structure=np.ones((3, 3), dtype=int))[0].ravel())
+    # a budget of about two masks: older entries go, the newest stays, the answers do not change
+    small = Grid(box, 0.5)
+    small._memo = grid_mod._Memo(2 * free.nbytes + 1)
+    for k in range(6):
+        m = small.free(body, C[: k + 1], RC[: k + 1], 0.05)
+        assert small._memo.used <= small._memo.budget
+        assert np.array_equal(m, fresh.free(body, C[: k + 1], RC[: k + 1], 0.05))
+    assert len(small._memo.items) == 2
+
+
 @pytest.mark.parametrize("run_id", ["n08-d0.35-f0.200-compact-01", "n20-d0.35-f0.200-compact-04"])
 def test_compiled_pair_peel_matches_its_definition(run_id):
     """The pair peel's one labelling and union-find answer as the per-grasp labels and the

@@ -14,10 +14,12 @@ with exact segment tests so the path length is not grid-inflated.
 
 from __future__ import annotations
 
+from collections import OrderedDict
 from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.ndimage import label
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
@@ -32,6 +34,31 @@ def _squares(body_radii: np.ndarray, radii: np.ndarray, margin: float) -> np.nda
     """(body disk, obstacle) squared reach, as ``free_numpy`` computes it (NumPy scalars' power)."""
     return np.array([[(rad + rc + margin) ** 2 for rc in radii] for rad in body_radii], dtype=np.float64).reshape(
         len(body_radii), len(radii))
+
+
+MEMO_BYTES = 192 * 2**20  # a grid's memo of free masks and searches, at most (least recently used go first)
+
+
+class _Memo:
+    """A least-recently-used map bounded in bytes."""
+
+    def __init__(self, budget: int) -> None:
+        self.budget, self.used = budget, 0
+        self.items: OrderedDict[tuple, tuple[tuple, int]] = OrderedDict()
+
+    def get(self, key: tuple) -> tuple | None:
+        item = self.items.get(key)
+        if item is None:
+            return None
+        self.items.move_to_end(key)
+        return item[0]
+
+    def put(self, key: tuple, value: tuple, nbytes: int) -> None:
+        self.items[key] = (value, nbytes)
+        self.used += nbytes
+        while self.used > self.budget and len(self.items) > 1:
+            _, (_, b) = self.items.popitem(last=False)
+            self.used -= b
 
 
 @dataclass
@@ -70,9 +97,37 @@ class Grid:
         self._dy, self._dx = (np.array(v, dtype=np.int64) for v in zip(*_NEIGHBOURS))
         self._w8 = np.ascontiguousarray(w[0])
         self.evaluations = 0
+        self._memo = _Memo(MEMO_BYTES)
 
     def free(self, body: Body, centres: np.ndarray, radii: np.ndarray, eps: float) -> np.ndarray:
-        """Nodes where ``body`` keeps a gap above the sag-corrected margin to everything."""
+        """Nodes where ``body`` keeps a gap above the sag-corrected margin to everything
+        (``free_numpy``). The planner's search revisits states, so masks are memoized: the
+        answer is read-only."""
+        centres = np.asarray(centres, dtype=np.float64).reshape(-1, 2)
+        radii = np.asarray(radii, dtype=np.float64)
+        key = (b"f", body.offsets.tobytes(), body.radii.tobytes(), centres.tobytes(), radii.tobytes(), float(eps))
+        hit = self._memo.get(key)
+        if hit is not None:
+            return hit[0]
+        ok = self._free(body, centres, radii, eps)
+        ok.flags.writeable = False
+        self._memo.put(key, (ok, 0), ok.nbytes)
+        return ok
+
+    def components(self, free: np.ndarray) -> np.ndarray:
+        """8-connected component labels of the free nodes (0 where blocked), flat and read-only:
+        memoized like ``free``, since the planner labels the same masks again and again."""
+        free = np.asarray(free, dtype=bool)
+        key = (b"l", free.tobytes())
+        hit = self._memo.get(key)
+        if hit is None:
+            lab = label(free.reshape(self.ny, self.nx), structure=np.ones((3, 3), dtype=int))[0].ravel()
+            lab.flags.writeable = False
+            hit = (lab,)
+            self._memo.put(key, hit, lab.nbytes + len(key[1]))
+        return hit[0]
+
+    def _free(self, body: Body, centres: np.ndarray, radii: np.ndarray, eps: float) -> np.ndarray:
         rmin = float(body.radii.min() + (radii.min() if radii.size else body.radii.min()))
         margin = eps + (2 * self.res**2) / (4 * rmin)
         return kernels.free_nodes(self.xs, self.ys, self.box, self.res, body.offsets, body.radii,
@@ -126,12 +181,23 @@ class Grid:
 
     def search(self, free: np.ndarray, sources: tuple[np.ndarray, np.ndarray], limit: float = np.inf) -> Search:
         """Dijkstra over the free nodes from a virtual source joined to ``sources``: SciPy's
-        (``search_scipy``), compiled on the implicit grid, with no graph built."""
-        dist, pred = kernels.dijkstra_grid(free, self.nx, self.ny, self._dy, self._dx, self._w8,
-                                           np.asarray(sources[0], dtype=np.int64),
-                                           np.asarray(sources[1], dtype=np.float64), float(limit))
-        self.evaluations += int(np.isfinite(dist).sum())
-        return Search(dist, pred, self.n)
+        (``search_scipy``), compiled on the implicit grid, with no graph built.
+
+        Memoized like ``free`` (read-only answers). A repeat counts its settled nodes again,
+        so ``evaluations``, and with it the search's work limits, do not depend on the memo."""
+        src = np.asarray(sources[0], dtype=np.int64)
+        src_w = np.asarray(sources[1], dtype=np.float64)
+        free = np.asarray(free, dtype=bool)
+        key = (b"s", free.tobytes(), src.tobytes(), src_w.tobytes(), float(limit))
+        hit = self._memo.get(key)
+        if hit is None:
+            dist, pred = kernels.dijkstra_grid(free, self.nx, self.ny, self._dy, self._dx, self._w8,
+                                               src, src_w, float(limit))
+            dist.flags.writeable = pred.flags.writeable = False
+            hit = (Search(dist, pred, self.n), int(np.isfinite(dist).sum()))
+            self._memo.put(key, hit, dist.nbytes + pred.nbytes + len(key[1]))
+        self.evaluations += hit[1]
+        return hit[0]
 
     def search_scipy(self, free: np.ndarray, sources: tuple[np.ndarray, np.ndarray], limit: float = np.inf) -> Search:
         """``search`` as SciPy's Dijkstra on the graph ``kernels.graph`` builds: its definition."""

@@ -204,6 +204,7 @@ class _Planner:
         self.pair_outs: dict[tuple[int, bytes], bool] = {}  # see _pair_out
         self.connected: dict[tuple[int, int, bytes], bool] = {}  # see _connected
         self.node_dists: dict[tuple[int, bytes], np.ndarray] = {}  # see _node_dist
+        self.unbanned: dict[tuple[int, int], tuple[list, int, np.ndarray]] = {}  # see _unbanned
 
     # ------------------------------------------------------------------ helpers
 
@@ -373,7 +374,7 @@ class _Planner:
         """Whether some source node and some free node near ``dest`` (where a search's last leg
         may start) are in one 8-connected component of the free nodes: a search that cannot
         succeed is not run (labelling costs a tenth of a search)."""
-        lab = label(free.reshape(self.grid.ny, self.grid.nx), structure=np.ones((3, 3), dtype=int))[0].ravel()
+        lab = self.grid.components(free)
         end = lab[self.grid.near(dest, 3.0 * self.grid.res)]
         return bool(np.intersect1d(lab[src], end[end > 0]).size)
 
@@ -428,8 +429,7 @@ class _Planner:
                 self.connected.clear()
             C, RC = P[placed], self.R[placed]
             body = Body([[0.0, 0.0]], [self.R[i]])
-            free = self.grid.free(body, C, RC, self.eps).reshape(self.grid.ny, self.grid.nx)
-            lab = label(free, structure=np.ones((3, 3), dtype=int))[0].ravel()
+            lab = self.grid.components(self.grid.free(body, C, RC, self.eps))
             near = 3.0 * self.grid.res
             a = lab[self.grid.near(P[i], near)]
             b = lab[self.grid.near(self.G[i], near)]
@@ -446,8 +446,7 @@ class _Planner:
             if len(self.homes) > 400:
                 self.homes.clear()
             body = Body([[0.0, 0.0]], [self.R[k]])
-            free = self.grid.free(body, P[placed], self.R[placed], self.eps).reshape(self.grid.ny, self.grid.nx)
-            lab = label(free, structure=np.ones((3, 3), dtype=int))[0].ravel()
+            lab = self.grid.components(self.grid.free(body, P[placed], self.R[placed], self.eps))
             b = lab[self.grid.near(self.G[k], 3.0 * self.grid.res)]
             b = np.unique(b[b > 0])
             self.homes[key] = np.isin(lab, b) if b.size else np.ones(self.grid.n, dtype=bool)
@@ -466,9 +465,7 @@ class _Planner:
 
     def _components(self, P: np.ndarray, i: int) -> bool:
         C, RC = self._others(P, i)
-        free = self.grid.free(Body([[0.0, 0.0]], [self.R[i]]), C, RC, self.eps).reshape(self.grid.ny, self.grid.nx)
-        labels, _ = label(free, structure=np.ones((3, 3), dtype=int))
-        lab = labels.ravel()
+        lab = self.grid.components(self.grid.free(Body([[0.0, 0.0]], [self.R[i]]), C, RC, self.eps))
         near = 3.0 * self.grid.res
         a = lab[self.grid.near(P[i], near)]
         b = lab[self.grid.near(self.G[i], near)]
@@ -606,10 +603,18 @@ class _Planner:
     def _unbanned(self, k: int) -> np.ndarray:
         """Grid nodes part k may be parked on: away from the spots the search banned for it
         (parking it there led to a dead end, see _search); everywhere in the greedy plan."""
-        ok = np.ones(self.grid.n, dtype=bool)
-        for i, spot in self.bans:
+        # bans only grow between resets (a new list), so each is applied once per grid and part
+        key = (id(self.grid), k)
+        bans, seen, ok = self.unbanned.get(key, (None, 0, None))
+        if bans is not self.bans or ok is None:
+            seen, ok = 0, np.ones(self.grid.n, dtype=bool)
+        else:
+            ok = ok.copy()
+        for i, spot in self.bans[seen:]:
             if i == k:
                 ok &= np.linalg.norm(self.grid.nodes - spot, axis=1) >= 2 * self.R[k]
+        ok.flags.writeable = False
+        self.unbanned[key] = (self.bans, len(self.bans), ok)
         return ok
 
     def _clear_check(self, pair: Body, C: np.ndarray, RC: np.ndarray) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
