@@ -3,9 +3,9 @@
 Run: ``python benchmarks/bench_planner.py`` (about two minutes on one idle core). Plans the same
 hard-benchmark instances (N = 20, fill 0.10: the greedy plan assembles them, so the plans
 do not depend on the time limit) twice: with ``pipeline.baseline.kernels`` as shipped, then
-with ``Grid.free``, ``Grid.search`` (SciPy's Dijkstra on a built graph), ``Grid.components``
+with ``Grid.free``, ``Grid.search`` and ``Grid.search_layers`` (SciPy's Dijkstra on a built graph), ``Grid.components``
 (each without the grid's memo), ``Grid.near``,
-``segments_clear``, ``Body.clear``, the pair peel's classes and the layout's clearance swapped
+``segments_clear``, ``Body.clear``, the pair peel's classes, the open-spot gaps and the layout's clearance swapped
 back for their NumPy and SciPy definitions. Checks that both give the same plans (trace and
 events, bit for bit) and writes the CPU times to the first section of ``benchmarks/planner.md``.
 """
@@ -58,10 +58,12 @@ def numpy_definitions() -> None:
     grid.Grid.free = grid.Grid.free_numpy
     grid.Grid.components = components
     grid.Grid.search = search
+    grid.Grid.search_layers = grid.Grid.search_layers_scipy
     grid.Grid.near = grid.Grid.near_numpy
     geometry.segments_clear = geometry.segments_clear_numpy
     geometry.Body.clear = geometry.Body.clear_numpy
     planner._Planner._pair_classes = planner._Planner._pair_classes_numpy
+    planner._Planner._disk_gaps = planner._Planner._disk_gaps_numpy
     kernels.trace_clearance = trace_clearance
 
 

@@ -327,6 +327,41 @@ def test_compiled_grid_loops_match_their_numpy_definitions(seed):
     for p_ in (*a[:10], g.nodes[int(rng.integers(g.n))], np.array([-3.0, side + 1])):
         r_ = float(rng.choice([g.res, 1.5 * g.res, 3 * g.res, rng.uniform(0, 12)]))
         assert np.array_equal(g.near(p_, r_), g.near_numpy(p_, r_))
+    # the buffer search's masked argmin (ties: the first index; none finite: 0) and disk gaps
+    d = np.where(rng.random(g.n + 1) < 0.3, np.inf, np.round(rng.uniform(0, 5, g.n + 1), 1))
+    for m in (rng.random(g.n) < 0.5, np.zeros(g.n, dtype=bool), np.isinf(d[: g.n])):
+        assert kernels.masked_argmin(d, m) == int(np.argmin(np.where(m, d[: g.n], np.inf)))
+    from pipeline.baseline.planner import _Planner
+    pl = _Planner.__new__(_Planner)
+    pl.box, pl.R = g.box, rng.uniform(0.5, 6, 3)
+    for part in range(3):
+        for C_, RC_ in ((C, RC), (C[:0], RC[:0])):  # among the disks, and among the walls only
+            assert np.array_equal(pl._disk_gaps(g.nodes, part, C_, RC_), pl._disk_gaps_numpy(g.nodes, part, C_, RC_))
+
+
+@pytest.mark.parametrize("seed", range(12))
+def test_compiled_layered_search_matches_scipy(seed):
+    """The towing graph's Dijkstra over a stack of grids, compiled without building the graph,
+    gives SciPy's distances and predecessors on the built graph, also where paths tie."""
+    from pipeline.baseline.geometry import Body
+    from pipeline.baseline.grid import Grid
+
+    rng = np.random.default_rng(seed)
+    side = rng.uniform(10, 40)
+    g = Grid(np.array([0, side, 0, side * rng.uniform(0.7, 1.3)]), float(rng.choice([0.5, 1.0, 1.3])))
+    k = int(rng.integers(0, 12))
+    C, RC = rng.uniform(0, side, (k, 2)), rng.uniform(0.5, 4, k)
+    K = int(rng.integers(1, 6))
+    layers = np.array([g.free(Body([[0.0, 0.0]], [rng.uniform(0.5, 3)]), C, RC, 0.05) for _ in range(K)])
+    ring = range(K) if K > 2 else range(K - 1)  # links join distinct pairs of layers, as the planner's do
+    links = [(a, (a + 1) % K, layers[a] & layers[(a + 1) % K] & (rng.random(g.n) < 0.7),
+              float(rng.choice([1.0, 0.5, rng.uniform(0.1, 3)]))) for a in ring]
+    src = np.unique(rng.integers(0, K * g.n, 6))
+    w = np.round(rng.uniform(0.1, 2, src.size) * 2) / 2
+    got, ref = g.search_layers(layers, links, (src, w)), g.search_layers_scipy(layers, links, (src, w))
+    assert np.isfinite(got.dist).sum() > 1
+    assert np.array_equal(got.dist, ref.dist) and np.array_equal(got.pred, ref.pred)
+    assert got.pred.dtype == ref.pred.dtype and got.source == ref.source
 
 
 def test_the_grid_memo_answers_as_a_fresh_grid_and_counts_every_search():

@@ -220,6 +220,20 @@ class Grid:
 
     def search_layers(self, layers: np.ndarray, links: list[tuple[int, int, np.ndarray, float]],
                       sources: tuple[np.ndarray, np.ndarray]) -> Search:
+        """``search_layers_scipy``, compiled on the implicit stack of grids (no graph built)."""
+        layers = np.ascontiguousarray(layers, dtype=bool)
+        k = len(layers)
+        mask = np.array([m for _, _, m, _ in links], dtype=bool).reshape(len(links), self.n)
+        ends = np.array([(a, b) for a, b, _, _ in links], dtype=np.int64).reshape(len(links), 2)
+        dist, pred = kernels.dijkstra_layers(
+            layers, self.nx, self.ny, self._dy, self._dx, self._w8, ends[:, 0].copy(), ends[:, 1].copy(),
+            mask, np.array([c for _, _, _, c in links], dtype=np.float64),
+            np.asarray(sources[0], dtype=np.int64), np.asarray(sources[1], dtype=np.float64))
+        self.evaluations += int(np.isfinite(dist).sum())
+        return Search(dist, pred, k * self.n)
+
+    def search_layers_scipy(self, layers: np.ndarray, links: list[tuple[int, int, np.ndarray, float]],
+                            sources: tuple[np.ndarray, np.ndarray]) -> Search:
         """Dijkstra over a stack of grids, one a layer (``layers``: (K, n) free masks), from a
         virtual source (index ``K * n``) joined to ``sources`` (stacked indices, distances).
 

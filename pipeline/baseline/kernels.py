@@ -5,7 +5,8 @@ run: which grid nodes a body fits on, the graph of the free nodes a search runs 
 exact clearance of straight motions. As NumPy they cost mostly array set-up (a few hundred
 microseconds a call); compiled they cost a tenth of that. Each computes exactly what the
 NumPy definition it replaces does, operation for operation in float64 (no fastmath), so
-plans do not change: ``tests/test_planner.py`` holds them against those definitions.
+plans do not change: ``tests/test_baseline.py`` holds them against those definitions. The
+searches (one grid, and the towing graph's stack of grids) give SciPy's Dijkstra bit for bit.
 """
 
 from __future__ import annotations
@@ -230,6 +231,92 @@ def dijkstra_grid(free: np.ndarray, nx: int, ny: int, dy: np.ndarray, dx: np.nda
 
 
 @njit(cache=True, nogil=True)
+def dijkstra_layers(layers: np.ndarray, nx: int, ny: int, dy: np.ndarray, dx: np.ndarray, w: np.ndarray,
+                    link_a: np.ndarray, link_b: np.ndarray, link_mask: np.ndarray, link_cost: np.ndarray,
+                    src: np.ndarray, src_w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``Grid.search_layers_scipy``'s Dijkstra without building its graph, bit for bit, as
+    ``dijkstra_grid`` does for one layer: node ``a * n + v`` has the grid's edges within layer a
+    (both ends free there) and, for each link l joining layers (a, b) or (b, a) at v, an edge of
+    ``link_cost[l]`` to v's node in the other layer; the virtual source ``K * n`` has ``src``.
+    Links must join distinct layer pairs (the graph would sum duplicate edges)."""
+    n = nx * ny
+    kk = layers.shape[0]
+    total = kk * n
+    dist = np.full(total + 1, np.inf)
+    pred = np.full(total + 1, -9999, dtype=np.int32)
+    cap = kk * 8 * n + 2 * link_a.size * n + src.size + 1
+    hd = np.empty(cap)
+    hi = np.empty(cap, dtype=np.int64)
+    size = 1
+    hd[0], hi[0] = 0.0, total
+    dist[total] = 0.0
+    nl = link_a.size
+    layer = node = y = x = 0
+    while size:
+        d, v = hd[0], hi[0]
+        size -= 1
+        if size:  # the last entry to the root, sifted down
+            ld, li = hd[size], hi[size]
+            j = 0
+            while True:
+                c = 2 * j + 1
+                if c >= size:
+                    break
+                if c + 1 < size and _before(hd[c + 1], hi[c + 1], hd[c], hi[c]):
+                    c += 1
+                if not _before(hd[c], hi[c], ld, li):
+                    break
+                hd[j], hi[j] = hd[c], hi[c]
+                j = c
+            hd[j], hi[j] = ld, li
+        if dist[v] < d:  # stale: v was settled nearer
+            continue
+        if v == total:
+            count = src.size
+        else:
+            layer, node = v // n, v % n
+            count = dy.size + 2 * nl if layers[layer, node] else 2 * nl
+            y, x = node // nx, node % nx
+        for k in range(count):
+            if v == total:
+                u, wk = src[k], src_w[k]
+            elif k < 2 * nl:  # the links first (any order gives the same result)
+                ell = k // 2
+                if k % 2 == 0:
+                    if link_a[ell] != layer or not link_mask[ell, node]:
+                        continue
+                    u = link_b[ell] * n + node
+                else:
+                    if link_b[ell] != layer or not link_mask[ell, node]:
+                        continue
+                    u = link_a[ell] * n + node
+                wk = link_cost[ell]
+            else:
+                kd = k - 2 * nl
+                yy, xx = y + dy[kd], x + dx[kd]
+                if not (0 <= yy < ny and 0 <= xx < nx):
+                    continue
+                u = layer * n + yy * nx + xx
+                if not layers[layer, yy * nx + xx]:
+                    continue
+                wk = w[kd]
+            nv = d + wk
+            if dist[u] > nv:
+                dist[u] = nv
+                pred[u] = v
+                j = size  # push, sifted up
+                size += 1
+                while j:
+                    p = (j - 1) // 2
+                    if not _before(nv, u, hd[p], hi[p]):
+                        break
+                    hd[j], hi[j] = hd[p], hi[p]
+                    j = p
+                hd[j], hi[j] = nv, u
+    return dist, pred
+
+
+@njit(cache=True, nogil=True)
 def _segment_clear(ax: float, ay: float, bx: float, by: float, radius: float, centres: np.ndarray,
                    radii: np.ndarray, box: np.ndarray, eps: float) -> bool:
     wa = min(min(ax - box[0], box[1] - ax), min(ay - box[2], box[3] - ay)) - radius
@@ -309,4 +396,32 @@ def trace_clearance(box: np.ndarray, radii: np.ndarray, rho: float, robot: np.nd
                 dx, dy = parts[t, i, 0] - parts[t, j, 0], parts[t, i, 1] - parts[t, j, 1]
                 g = min(g, math.sqrt(dx * dx + dy * dy) - radii[i] - radii[j])
         out[t] = g
+    return out
+
+
+@njit(cache=True, nogil=True)
+def masked_argmin(dist: np.ndarray, mask: np.ndarray) -> int:
+    """``int(np.argmin(np.where(mask, dist[:mask.size], np.inf)))``: the first index of the
+    smallest masked distance (0 when none is finite, as argmin of all-inf gives)."""
+    best, at = np.inf, 0
+    for i in range(mask.size):
+        if mask[i] and dist[i] < best:
+            best, at = dist[i], i
+    return at
+
+
+@njit(cache=True, nogil=True)
+def disk_gaps(points: np.ndarray, box: np.ndarray, radius: float, centres: np.ndarray, radii: np.ndarray) -> np.ndarray:
+    """The gap of a disk of ``radius`` at each point (M, 2) to the walls and to every disk:
+    ``wall_gaps`` folded with ``np.minimum`` over ``np.linalg.norm(points - c, axis=1) - r - radius``,
+    the same operations in the same order, one point at a time."""
+    m = points.shape[0]
+    out = np.empty(m)
+    for i in range(m):
+        x, y = points[i, 0], points[i, 1]
+        g = min(min(x - box[0], box[1] - x), min(y - box[2], box[3] - y)) - radius
+        for k in range(centres.shape[0]):
+            dx, dy = x - centres[k, 0], y - centres[k, 1]
+            g = min(g, math.sqrt(dx * dx + dy * dy) - radii[k] - radius)
+        out[i] = g
     return out

@@ -47,7 +47,9 @@ part), for bends no single grasp gets round. It is deterministic, and gives up a
 of grid work rather than a time, so only the time limit can make two runs differ. Both skip
 work whose result is known (same plans, less time): a tow search whose ends lie in different
 components of the pair's free grid, the other grasps of a placement that walls a part in
-(which does not depend on the grasp); node distances and connectivity are cached per state.
+(which does not depend on the grasp); node distances and connectivity are cached per state,
+and the grid memoizes its free masks, searches and labels (the search revisits states; a repeat
+counts its settled nodes again, so the work limits, and the plans, do not depend on the memo).
 
 If nothing helps, or the move budget (``4 N``) or the time limit (CPU time) is spent, the
 planner gives up and says why (``RunResult.failure``, the runs table's ``failure_reason``):
@@ -72,7 +74,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -205,6 +207,7 @@ class _Planner:
         self.connected: dict[tuple[int, int, bytes], bool] = {}  # see _connected
         self.node_dists: dict[tuple[int, bytes], np.ndarray] = {}  # see _node_dist
         self.unbanned: dict[tuple[int, int], tuple[list, int, np.ndarray]] = {}  # see _unbanned
+        self.spots: dict[tuple[int, int, int, bytes], list[np.ndarray]] = {}  # see _spot_masks
 
     # ------------------------------------------------------------------ helpers
 
@@ -540,15 +543,43 @@ class _Planner:
             self.node_dists[key] = point_segment_distance(self.grid.nodes, a, b)[:, 0]
         return self.node_dists[key]
 
-    def _spot_masks(self, P: np.ndarray, k: int, j: int) -> list[np.ndarray]:
+    def _spot_masks(self, P: np.ndarray, k: int, j: int) -> Iterator[np.ndarray]:
         """Acceptable buffer centres for part k (on the grid nodes), strictest first.
 
         To unblock another part j: off the goals of the parts still to be placed (with room
         for the robot at the strictest level), off their straight corridors, and away from
         j's goal. To re-grasp j itself (k == j: no contact direction fits both where it is
         and at its goal, e.g. from one corner to the opposite one): an open spot, where the
-        robot can attach from any side.
+        robot can attach from any side. Lazy, level by level, and cached per state (the
+        search revisits states): the masks are read-only.
         """
+        key = (id(self.grid), k, j, P.tobytes())
+        done = self.spots.get(key)
+        if done is None:
+            if len(self.spots) > 400:
+                self.spots.clear()
+            done = self.spots[key] = []
+        for level in range(3):
+            if level == len(done):
+                mask = self._spot_level(P, k, j, level)
+                mask.flags.writeable = False
+                done.append(mask)
+            yield done[level]
+
+    def _disk_gaps(self, points: np.ndarray, k: int, C: np.ndarray, RC: np.ndarray) -> np.ndarray:
+        """Part k's disk's gap at each point to the walls and the disks C (compiled:
+        ``_disk_gaps_numpy``)."""
+        return kernels.disk_gaps(points, self.box, float(self.R[k]), np.asarray(C, dtype=np.float64).reshape(-1, 2),
+                                 np.asarray(RC, dtype=np.float64))
+
+    def _disk_gaps_numpy(self, points: np.ndarray, k: int, C: np.ndarray, RC: np.ndarray) -> np.ndarray:
+        """``_disk_gaps`` in NumPy: its definition."""
+        gap = wall_gaps(points, self.box, self.R[k])
+        for cc, rc in zip(C, RC):
+            gap = np.minimum(gap, np.linalg.norm(points - cc, axis=1) - rc - self.R[k])
+        return gap
+
+    def _spot_level(self, P: np.ndarray, k: int, j: int, level: int) -> np.ndarray:
         c = self.grid.nodes
         rem = [i for i in self.remaining(P) if i != k]
         room = 2 * self.robot_radius
@@ -568,16 +599,16 @@ class _Planner:
 
         if k == j:
             C, RC = self._others(P, k)
-            gap = wall_gaps(c, self.box, self.R[k])
-            for cc, rc in zip(C, RC):
-                gap = np.minimum(gap, np.linalg.norm(c - cc, axis=1) - rc - self.R[k])
-            open_ = gap > room + 4 * self.eps
-            return [open_ & off_goals(room) & off_corridors(0.0), open_ & off_goals(0.0), open_]
+            open_ = self._disk_gaps(c, k, C, RC) > room + 4 * self.eps
+            if level == 0:
+                return open_ & off_goals(room) & off_corridors(0.0)
+            return open_ & off_goals(0.0) if level == 1 else open_
         near_j = self._node_dist(self.G[j]) - self.R[k] - self.R[j]
-        strict = off_goals(room) & off_corridors(room)
-        medium = off_goals(0.0) & off_corridors(0.0) & (near_j > room)
-        weak = off_goals(0.0) & (near_j > self.robot_radius)
-        return [strict, medium, weak]
+        if level == 0:
+            return off_goals(room) & off_corridors(room)
+        if level == 1:
+            return off_goals(0.0) & off_corridors(0.0) & (near_j > room)
+        return off_goals(0.0) & (near_j > self.robot_radius)
 
     def _tow_fields(self, P: np.ndarray, k: int, f: _Field) -> list[tuple[float, np.ndarray, int, Search]]:
         """Shortest-path fields of part k in tow, from where it is, for up to BUFFER_ANGLES
@@ -621,10 +652,11 @@ class _Planner:
         """Whether ``pair`` sweeps clear between reference points a and b (for grid searches)."""
         return lambda a, b: pair.clear(a, b, C, RC, self.box, self.eps)
 
-    def buffer_moves(self, P: np.ndarray, k: int, j: int, f: _Field, per_level: int = 2) -> list[Move]:
-        """Cheapest buffer moves of part k (to unblock part j), a few per strictness level."""
+    def buffer_moves(self, P: np.ndarray, k: int, j: int, f: _Field, per_level: int = 2) -> Iterator[Move]:
+        """Cheapest buffer moves of part k (to unblock part j), a few per strictness level,
+        cheapest level first. Lazy: the caller mostly stops at the first that helps, so the
+        paths (and the looser levels) of the others are never built."""
         C, RC = self._others(P, k)
-        moves = []
         fields = self._tow_fields(P, k, f)
         seen: set[int] = set()
         allowed = self._unbanned(k) & self._homeward(P, k)
@@ -632,10 +664,9 @@ class _Planner:
             mask = mask & allowed
             found = []
             for travel, o, node, s in fields:
-                dist = np.where(mask, s.dist[: self.grid.n], np.inf)
-                spot = int(np.argmin(dist))
-                if math.isfinite(dist[spot]) and spot not in seen:
-                    found.append((travel + float(dist[spot]), spot, o, s, node))
+                spot = kernels.masked_argmin(s.dist, mask)
+                if mask[spot] and math.isfinite(s.dist[spot]) and spot not in seen:
+                    found.append((travel + float(s.dist[spot]), spot, o, s, node))
             for _, spot, o, s, node in sorted(found, key=lambda x: x[0])[:per_level]:
                 seen.add(spot)
                 pair = Body(np.vstack([(0.0, 0.0), o]), [self.R[k], self.robot_radius])
@@ -643,8 +674,7 @@ class _Planner:
                 tow = shortcut(pts, self._clear_check(pair, C, RC))
                 travel_path = self._travel_path(f, P[k] + o, node)
                 if tow is not None and travel_path is not None:
-                    moves.append(Move(k, travel_path, tow, o, buffer=True))
-        return moves
+                    yield Move(k, travel_path, tow, o, buffer=True)
 
     def _regrasp_first(self, P: np.ndarray, j: int, f: _Field) -> bool:
         """Whether part j's own grasp is the problem: reachable, goal free, but no contact
