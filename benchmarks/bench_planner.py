@@ -5,7 +5,7 @@ hard-benchmark instances (N = 20, fill 0.10: the greedy plan assembles them, so 
 do not depend on the time limit) twice: with ``pipeline.baseline.kernels`` as shipped, then
 with ``Grid.free``, ``Grid.search`` and ``Grid.search_layers`` (SciPy's Dijkstra on a built graph), ``Grid.components``
 (each without the grid's memo), ``Grid.near``,
-``segments_clear``, ``Body.clear``, the pair peel's classes, the open-spot gaps and the layout's clearance swapped
+``segments_clear``, ``Body.clear``, ``Body.gaps``, the pair peel's classes, the open-spot gaps and the layout's clearance swapped
 back for their NumPy and SciPy definitions. Checks that both give the same plans (trace and
 events, bit for bit) and writes the CPU times to the first section of ``benchmarks/planner.md``.
 """
@@ -62,6 +62,7 @@ def numpy_definitions() -> None:
     grid.Grid.near = grid.Grid.near_numpy
     geometry.segments_clear = geometry.segments_clear_numpy
     geometry.Body.clear = geometry.Body.clear_numpy
+    geometry.Body.gaps = geometry.Body.gaps_numpy
     planner._Planner._pair_classes = planner._Planner._pair_classes_numpy
     planner._Planner._disk_gaps = planner._Planner._disk_gaps_numpy
     kernels.trace_clearance = trace_clearance

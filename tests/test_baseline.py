@@ -324,6 +324,10 @@ def test_compiled_grid_loops_match_their_numpy_definitions(seed):
         assert np.array_equal(got, body.clear(np.broadcast_to(a_, np.broadcast_shapes(np.shape(a_), np.shape(b_))),
                                               np.broadcast_to(b_, np.broadcast_shapes(np.shape(a_), np.shape(b_))),
                                               C, RC, g.box, 0.05))
+    for b_ in (body, Body([[0.0, 0.0]], [rad])):
+        for pts in (a, a[0], g.nodes):
+            for C_, RC_ in ((C, RC), (C[:0], RC[:0])):
+                assert np.array_equal(b_.gaps(pts, C_, RC_, g.box), b_.gaps_numpy(pts, C_, RC_, g.box))
     for p_ in (*a[:10], g.nodes[int(rng.integers(g.n))], np.array([-3.0, side + 1])):
         r_ = float(rng.choice([g.res, 1.5 * g.res, 3 * g.res, rng.uniform(0, 12)]))
         assert np.array_equal(g.near(p_, r_), g.near_numpy(p_, r_))

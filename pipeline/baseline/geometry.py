@@ -112,7 +112,13 @@ class Body:
         return ok
 
     def gaps(self, p: np.ndarray, centres: np.ndarray, radii: np.ndarray, box: np.ndarray) -> np.ndarray:
-        """Smallest gap of the body at each reference point (M, 2)."""
+        """Smallest gap of the body at each reference point (M, 2) (compiled: ``gaps_numpy``)."""
+        return kernels.body_gaps(np.ascontiguousarray(p, dtype=np.float64).reshape(-1, 2), self.offsets, self.radii,
+                                 np.asarray(centres, dtype=np.float64).reshape(-1, 2),
+                                 np.asarray(radii, dtype=np.float64), np.asarray(box, dtype=np.float64))
+
+    def gaps_numpy(self, p: np.ndarray, centres: np.ndarray, radii: np.ndarray, box: np.ndarray) -> np.ndarray:
+        """``gaps`` in NumPy, disk by disk: its definition."""
         p = np.atleast_2d(p)
         return np.minimum.reduce([point_gaps(p + off, float(rad), centres, radii, box)
                                   for off, rad in zip(self.offsets, self.radii)])

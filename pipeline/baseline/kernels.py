@@ -425,3 +425,23 @@ def disk_gaps(points: np.ndarray, box: np.ndarray, radius: float, centres: np.nd
             g = min(g, math.sqrt(dx * dx + dy * dy) - radii[k] - radius)
         out[i] = g
     return out
+
+
+@njit(cache=True, nogil=True)
+def body_gaps(p: np.ndarray, offsets: np.ndarray, body_radii: np.ndarray, centres: np.ndarray, radii: np.ndarray,
+              box: np.ndarray) -> np.ndarray:
+    """``Body.gaps``: the smallest gap of any disk of a body at each reference point (M, 2) to the
+    walls and the disks, as ``point_gaps`` computes it for each disk (``(p + off)``, then the
+    same subtractions; minima are exact in any order)."""
+    m = p.shape[0]
+    out = np.empty(m)
+    for i in range(m):
+        g = np.inf
+        for d in range(body_radii.size):
+            x, y, rad = p[i, 0] + offsets[d, 0], p[i, 1] + offsets[d, 1], body_radii[d]
+            g = min(g, min(min(x - box[0], box[1] - x), min(y - box[2], box[3] - y)) - rad)
+            for k in range(radii.size):
+                dx, dy = x - centres[k, 0], y - centres[k, 1]
+                g = min(g, math.sqrt(dx * dx + dy * dy) - radii[k] - rad)
+        out[i] = g
+    return out
