@@ -308,8 +308,10 @@ def test_compiled_grid_loops_match_their_numpy_definitions(seed):
         # the compiled Dijkstra on the implicit grid: SciPy's on that graph, predecessors and all,
         # also where paths tie (weights in halves) and under a distance limit
         for w_, limit in ((w, np.inf), (np.round(w * 2) / 2 + 1e-12, np.inf), (w, float(rng.uniform(2, 30)))):
+            before = g.evaluations
             got, ref = g.search(free, (src, w_), limit), g.search_scipy(free, (src, w_), limit)
             assert np.array_equal(got.dist, ref.dist) and np.array_equal(got.pred, ref.pred)
+            assert g.evaluations - before == int(np.isfinite(ref.dist).sum())  # counted inside the kernel
             assert got.pred.dtype == ref.pred.dtype
     a = rng.uniform(0, side, (50, 2))
     bb = a + rng.normal(scale=5, size=(50, 2))
@@ -334,7 +336,7 @@ def test_compiled_grid_loops_match_their_numpy_definitions(seed):
     # the buffer search's masked argmin (ties: the first index; none finite: 0) and disk gaps
     d = np.where(rng.random(g.n + 1) < 0.3, np.inf, np.round(rng.uniform(0, 5, g.n + 1), 1))
     for m in (rng.random(g.n) < 0.5, np.zeros(g.n, dtype=bool), np.isinf(d[: g.n])):
-        assert kernels.masked_argmin(d, m) == int(np.argmin(np.where(m, d[: g.n], np.inf)))
+        assert kernels.masked_argmin(d, np.flatnonzero(m)) == int(np.argmin(np.where(m, d[: g.n], np.inf)))
     from pipeline.baseline.planner import _Planner
     pl = _Planner.__new__(_Planner)
     pl.box, pl.R = g.box, rng.uniform(0.5, 6, 3)

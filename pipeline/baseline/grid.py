@@ -191,10 +191,10 @@ class Grid:
         key = (b"s", free.tobytes(), src.tobytes(), src_w.tobytes(), float(limit))
         hit = self._memo.get(key)
         if hit is None:
-            dist, pred = kernels.dijkstra_grid(free, self.nx, self.ny, self._dy, self._dx, self._w8,
-                                               src, src_w, float(limit))
+            dist, pred, reached = kernels.dijkstra_grid(free, self.nx, self.ny, self._dy, self._dx, self._w8,
+                                                        src, src_w, float(limit))
             dist.flags.writeable = pred.flags.writeable = False
-            hit = (Search(dist, pred, self.n), int(np.isfinite(dist).sum()))
+            hit = (Search(dist, pred, self.n), int(reached))
             self._memo.put(key, hit, dist.nbytes + pred.nbytes + len(key[1]))
         self.evaluations += hit[1]
         return hit[0]

@@ -162,12 +162,12 @@ def _before(d1: float, i1: int, d2: float, i2: int) -> bool:
 
 @njit(cache=True, nogil=True)
 def dijkstra_grid(free: np.ndarray, nx: int, ny: int, dy: np.ndarray, dx: np.ndarray, w: np.ndarray,
-                  src: np.ndarray, src_w: np.ndarray, limit: float) -> tuple[np.ndarray, np.ndarray]:
+                  src: np.ndarray, src_w: np.ndarray, limit: float) -> tuple[np.ndarray, np.ndarray, int]:
     """``dijkstra(csr_matrix(graph(...)), indices=nx * ny, return_predecessors=True, limit=limit)``
     without building the graph: distances (inf where unreached) and predecessors (int32, -9999
-    where none), bit for bit. SciPy (>= 1.15) settles nodes from a lazy priority queue in a
-    total order, (distance, -index), so the same order gives the same predecessors where
-    paths tie, whatever the queue's inner layout."""
+    where none), bit for bit, and how many distances are finite. SciPy (>= 1.15) settles nodes
+    from a lazy priority queue in a total order, (distance, -index), so the same order gives the
+    same predecessors where paths tie, whatever the queue's inner layout."""
     n = nx * ny
     dist = np.full(n + 1, np.inf)
     pred = np.full(n + 1, -9999, dtype=np.int32)
@@ -177,6 +177,7 @@ def dijkstra_grid(free: np.ndarray, nx: int, ny: int, dy: np.ndarray, dx: np.nda
     size = 1
     hd[0], hi[0] = 0.0, n
     dist[n] = 0.0
+    reached = 1
     while size:
         d, v = hd[0], hi[0]
         size -= 1
@@ -216,6 +217,8 @@ def dijkstra_grid(free: np.ndarray, nx: int, ny: int, dy: np.ndarray, dx: np.nda
                 wk = w[k]
             nv = d + wk
             if nv <= limit and dist[u] > nv:
+                if dist[u] == np.inf:
+                    reached += 1
                 dist[u] = nv
                 pred[u] = v
                 j = size  # push, sifted up
@@ -227,7 +230,7 @@ def dijkstra_grid(free: np.ndarray, nx: int, ny: int, dy: np.ndarray, dx: np.nda
                     hd[j], hi[j] = hd[p], hi[p]
                     j = p
                 hd[j], hi[j] = nv, u
-    return dist, pred
+    return dist, pred, reached
 
 
 @njit(cache=True, nogil=True)
@@ -400,12 +403,13 @@ def trace_clearance(box: np.ndarray, radii: np.ndarray, rho: float, robot: np.nd
 
 
 @njit(cache=True, nogil=True)
-def masked_argmin(dist: np.ndarray, mask: np.ndarray) -> int:
-    """``int(np.argmin(np.where(mask, dist[:mask.size], np.inf)))``: the first index of the
-    smallest masked distance (0 when none is finite, as argmin of all-inf gives)."""
+def masked_argmin(dist: np.ndarray, idx: np.ndarray) -> int:
+    """``int(np.argmin(np.where(mask, dist[:mask.size], np.inf)))`` for ``idx = np.flatnonzero(mask)``:
+    the first index of the smallest masked distance (0 when none is finite, as argmin of all-inf
+    gives)."""
     best, at = np.inf, 0
-    for i in range(mask.size):
-        if mask[i] and dist[i] < best:
+    for i in idx:
+        if dist[i] < best:
             best, at = dist[i], i
     return at
 

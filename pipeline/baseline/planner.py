@@ -662,9 +662,10 @@ class _Planner:
         allowed = self._unbanned(k) & self._homeward(P, k)
         for mask in self._spot_masks(P, k, j):
             mask = mask & allowed
+            idx = np.flatnonzero(mask)
             found = []
             for travel, o, node, s in fields:
-                spot = kernels.masked_argmin(s.dist, mask)
+                spot = kernels.masked_argmin(s.dist, idx)
                 if mask[spot] and math.isfinite(s.dist[spot]) and spot not in seen:
                     found.append((travel + float(s.dist[spot]), spot, o, s, node))
             for _, spot, o, s, node in sorted(found, key=lambda x: x[0])[:per_level]:
