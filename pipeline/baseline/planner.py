@@ -1314,6 +1314,7 @@ class _Planner:
                     r = mv.tow[-1] + mv.offset
                     moves.append(mv)
                     after = None if mv.after is None else (self.grid, mv.after)
+                    mv.after = None  # the next step's field only: kept in the history it holds ~16 MB a move
                 if self.relaxed and self._circles(step, P):
                     return moves, _End(Reason.FIXED_POINT, Cause.CRITICAL, "stuck: cycle"), (P, r, self.buffered)
         except _OutOfTime:
