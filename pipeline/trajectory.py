@@ -181,9 +181,9 @@ class RunResult:
         events: switch events, shape (rows, 7), columns as in ``EVENT_COLUMNS``.
         failure: why a run that was not assembled ended, in words a method can say more
             precisely than ``termination`` (the planner: ``infeasible: <check> ...``,
-            ``budget: moves``, ``budget: time``, ``stuck: ...``); empty when the method says
-            nothing more (runs.parquet then derives it from ``termination``, see
-            :func:`failure_reason`).
+            ``budget: moves``, ``budget: time``, ``budget: work``, ``stuck: ...``); empty when
+            the method says nothing more (runs.parquet then derives it from ``termination``,
+            see :func:`failure_reason`).
 
     """
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pipeline.baseline import plan
+from pipeline.baseline import plan, work
 from pipeline.baseline.geometry import segments_clear
 from pipeline.baseline.planner import ROW_SPACING
 from pipeline.engine import kernels as K
@@ -164,6 +164,43 @@ def test_time_limit_gives_up_honestly():
     check_plan(p, res)
     assert res.termination == "step_budget" and res.switches == 0
     assert res.failure.startswith("budget: time")
+
+
+def test_the_work_limit_ends_a_run_the_same_way_on_any_machine():
+    """The work limit counts operations, not seconds: a run it cuts short comes out the same
+    bit for bit whatever the CPU time limit above it (and so whatever the machine's speed); a
+    limit above the plan's own work changes nothing; ``Params.planner_work_s`` sets it."""
+    p = random_problem(2, 6)
+    with work.metered() as meter:
+        full = plan(p, time_limit_s=1000.0, work_s=1000.0)
+    assert full.success and full.failure == ""
+    spent = meter.seconds  # the work of the whole call, charged to the outer meter too
+    assert spent > 0
+    cut = [plan(p, Params(planner_work_s=spent / 3, planner_time_s=t)) for t in (1000.0, 500.0)]
+    for res in cut:
+        check_plan(p, res)
+        assert res.termination == "step_budget" and not res.success, res.failure
+        assert res.failure.startswith(f"budget: work ({spent / 3:g} s of work spent, parts "), res.failure
+        assert res.switches < full.switches
+    for name in ("trace", "events"):
+        assert np.array_equal(getattr(cut[0], name), getattr(cut[1], name))
+    same = plan(p, time_limit_s=1000.0, work_s=2 * spent)
+    assert np.array_equal(same.trace, full.trace) and np.array_equal(same.events, full.events)
+    with pytest.raises(InputError, match="planner_work_s"):
+        Params(planner_work_s=0.0)
+    with pytest.raises(InputError, match="planner_time_s"):
+        Params(planner_time_s=-1.0)
+
+
+def test_work_meters_nest_and_count_only_inside():
+    work.charge(1.0)  # no meter: nothing to add to, nothing raised
+    with work.metered() as outer:
+        work.charge(2.0)
+        with work.metered() as inner:
+            work.charge(3.0)
+        assert inner.us == 3.0 and outer.us == 5.0
+    work.charge(4.0)
+    assert outer.us == 5.0 and outer.seconds == 5e-6
 
 
 def test_an_instance_proved_infeasible_is_not_searched():

@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike
 
-from pipeline.baseline import kernels
+from pipeline.baseline import kernels, work
 
 
 def point_segment_distance(c: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -99,6 +99,7 @@ class Body:
         b = np.ascontiguousarray(b, dtype=np.float64).reshape(-1, 2)
         if a.shape[0] != b.shape[0] and 1 not in (a.shape[0], b.shape[0]):
             raise ValueError(f"segments: {a.shape[0]} starts and {b.shape[0]} ends")
+        work.charge(work.CLEAR)
         return kernels.body_clear(a, b, self.offsets, self.radii, np.asarray(centres, dtype=np.float64).reshape(-1, 2),
                                   np.asarray(radii, dtype=np.float64), np.asarray(box, dtype=np.float64), float(eps))
 
@@ -113,6 +114,7 @@ class Body:
 
     def gaps(self, p: np.ndarray, centres: np.ndarray, radii: np.ndarray, box: np.ndarray) -> np.ndarray:
         """Smallest gap of the body at each reference point (M, 2) (compiled: ``gaps_numpy``)."""
+        work.charge(work.GAPS)
         return kernels.body_gaps(np.ascontiguousarray(p, dtype=np.float64).reshape(-1, 2), self.offsets, self.radii,
                                  np.asarray(centres, dtype=np.float64).reshape(-1, 2),
                                  np.asarray(radii, dtype=np.float64), np.asarray(box, dtype=np.float64))

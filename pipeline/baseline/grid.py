@@ -23,7 +23,7 @@ from scipy.ndimage import label
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
-from pipeline.baseline import kernels
+from pipeline.baseline import kernels, work
 from pipeline.baseline.geometry import Body
 
 Visible = Callable[[np.ndarray, np.ndarray], np.ndarray]  # exact test of segments a->b, (M, 2) or one point each
@@ -110,6 +110,7 @@ class Grid:
         if hit is not None:
             return hit[0]
         ok = self._free(body, centres, radii, eps)
+        work.charge(work.MASK_PAIR * len(body.radii) * len(radii))
         ok.flags.writeable = False
         self._memo.put(key, (ok, 0), ok.nbytes)
         return ok
@@ -122,6 +123,7 @@ class Grid:
         hit = self._memo.get(key)
         if hit is None:
             lab = label(free.reshape(self.ny, self.nx), structure=np.ones((3, 3), dtype=int))[0].ravel()
+            work.charge(work.LABEL)
             lab.flags.writeable = False
             hit = (lab,)
             self._memo.put(key, hit, lab.nbytes + len(key[1]))
@@ -160,6 +162,7 @@ class Grid:
 
     def near(self, p: np.ndarray, radius: float) -> np.ndarray:
         """Indices of the nodes within ``radius`` of ``p`` (compiled: ``near_numpy``)."""
+        work.charge(work.NEAR)
         return kernels.near_nodes(self.xs, self.ys, self.box, self.res, float(p[0]), float(p[1]), float(radius))
 
     def near_numpy(self, p: np.ndarray, radius: float) -> np.ndarray:
@@ -193,6 +196,7 @@ class Grid:
         if hit is None:
             dist, pred, reached = kernels.dijkstra_grid(free, self.nx, self.ny, self._dy, self._dx, self._w8,
                                                         src, src_w, float(limit))
+            work.charge(work.SEARCH_NODE * reached)
             dist.flags.writeable = pred.flags.writeable = False
             hit = (Search(dist, pred, self.n), int(reached))
             self._memo.put(key, hit, dist.nbytes + pred.nbytes + len(key[1]))
@@ -229,7 +233,9 @@ class Grid:
             layers, self.nx, self.ny, self._dy, self._dx, self._w8, ends[:, 0].copy(), ends[:, 1].copy(),
             mask, np.array([c for _, _, _, c in links], dtype=np.float64),
             np.asarray(sources[0], dtype=np.int64), np.asarray(sources[1], dtype=np.float64))
-        self.evaluations += int(np.isfinite(dist).sum())
+        reached = int(np.isfinite(dist).sum())
+        work.charge(work.LAYER_NODE * reached)
+        self.evaluations += reached
         return Search(dist, pred, k * self.n)
 
     def search_layers_scipy(self, layers: np.ndarray, links: list[tuple[int, int, np.ndarray, float]],

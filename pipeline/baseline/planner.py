@@ -44,23 +44,26 @@ parkings (the last parking of a part still left taken back and its spot banned),
 in perturbed dependency orders. The search may also tow a part with changes of grasp on the
 way (``_towing_graph_move``: a grid layer per grasp, linked where the robot can walk round the
 part), for bends no single grasp gets round. It is deterministic, and gives up a step after a fixed amount
-of grid work rather than a time, so only the time limit can make two runs differ. Both skip
+of grid work rather than a time, so only the time limit can make two runs differ (the work
+limit cannot: see below). Both skip
 work whose result is known (same plans, less time): a tow search whose ends lie in different
 components of the pair's free grid, the other grasps of a placement that walls a part in
 (which does not depend on the grasp); node distances and connectivity are cached per state,
 and the grid memoizes its free masks, searches and labels (the search revisits states; a repeat
 counts its settled nodes again, so the work limits, and the plans, do not depend on the memo).
 
-If nothing helps, or the move budget (``4 N``) or the time limit (CPU time) is spent, the
-planner gives up and says why (``RunResult.failure``, the runs table's ``failure_reason``):
-``stuck: no part can move (...)`` with, for each part left, whether the robot cannot reach
-it, its goal is occupied or no tow fits (one survey event per part, ``mate_blocked`` /
-``move_blocked``, before the final ``fixed_point`` / ``critical_point``; the greedy plan's,
-with ``; search: no plan ...`` after it when the search found none either); ``budget: moves``
-(``switch_budget``); ``budget: time`` (``step_budget``, the planner's compute budget). An
-instance the feasibility check proves infeasible is not searched: ``infeasible: <check>``
-(final event ``fixed_point`` / ``clearance``). Runs are deterministic unless the time limit
-cuts them short.
+If nothing helps, or the move budget (``4 N``), the time limit (CPU time, ``planner_time_s``) or
+the work limit (grid nodes settled, ``planner_work``) is spent, the planner gives up and says
+why (``RunResult.failure``, the runs table's ``failure_reason``): ``stuck: no part can move
+(...)`` with, for each part left, whether the robot cannot reach it, its goal is occupied or no
+tow fits (one survey event per part, ``mate_blocked`` / ``move_blocked``, before the final
+``fixed_point`` / ``critical_point``; the greedy plan's, with ``; search: no plan ...`` after it
+when the search found none either); ``budget: moves`` (``switch_budget``); ``budget: time`` or
+``budget: work`` (``step_budget``, the planner's compute budget). An instance the feasibility
+check proves infeasible is not searched: ``infeasible: <check>`` (final event ``fixed_point`` /
+``clearance``). Runs are deterministic unless the time limit cuts them short: a slower machine
+does less in the same CPU time. The work limit, where set, counts the same on every machine, so
+a run it ends, like one that ends on its own, is replayed bit for bit anywhere.
 
 The result is a :class:`~pipeline.trajectory.RunResult` like the reactive engine's,
 so tables, recordings and analysis treat both alike. Its trace samples every path at most
@@ -82,7 +85,7 @@ from scipy.ndimage import label
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
-from pipeline.baseline import kernels
+from pipeline.baseline import kernels, work
 from pipeline.baseline.geometry import Body, point_segment_distance, polyline_length, wall_gaps
 from pipeline.baseline.grid import Grid, Search, Visible, shortcut
 from pipeline.model.feasibility import contact_freedom, feasibility
@@ -165,7 +168,7 @@ class _Planner:
     """The planner's state between moves: the grid, the contact directions, the deadline."""
 
     def __init__(self, problem: Problem, params: Params, resolution: float | None, n_angles: int, time_limit: float,
-                 started: float | None = None):
+                 started: float | None = None, work_limit: float = math.inf, meter: work.Meter | None = None):
         self.pb = problem
         self.n = problem.n_parts
         self.R = np.asarray(problem.radii)
@@ -192,6 +195,11 @@ class _Planner:
         # feasibility check included), less RESULT_RESERVE_S for laying the plan out afterwards
         started = time.process_time() if started is None else started
         self.deadline = started + time_limit - min(RESULT_RESERVE_S, 0.1 * time_limit)
+        # the work limit (reference seconds, pipeline.baseline.work): the same on every machine
+        self.work_limit = work_limit
+        self.meter = meter or work.Meter()
+        self.work_stop = (work_limit - min(RESULT_RESERVE_S, 0.1 * work_limit)) * 1e6  # in microseconds
+        self.spent = ""  # which limit ended the run: "time" or "work"
         self.buffered = np.zeros(self.n, dtype=int)
         self.strict = True  # refuse placements that wall a part in (see _escape)
         self.buffer_cap = BUFFERS_PER_PART
@@ -212,7 +220,12 @@ class _Planner:
     # ------------------------------------------------------------------ helpers
 
     def _tick(self) -> None:
+        work.charge(work.TICK)
+        if self.meter.us > self.work_stop:
+            self.spent = "work"
+            raise _OutOfTime
         if time.process_time() > self.deadline:
+            self.spent = "time"
             raise _OutOfTime
         if self.step_stop is not None and self.evaluations > self.step_stop:
             raise _StepTooLong
@@ -569,6 +582,7 @@ class _Planner:
     def _disk_gaps(self, points: np.ndarray, k: int, C: np.ndarray, RC: np.ndarray) -> np.ndarray:
         """Part k's disk's gap at each point to the walls and the disks C (compiled:
         ``_disk_gaps_numpy``)."""
+        work.charge(work.SPOT_POINT * len(points))
         return kernels.disk_gaps(points, self.box, float(self.R[k]), np.asarray(C, dtype=np.float64).reshape(-1, 2),
                                  np.asarray(RC, dtype=np.float64))
 
@@ -1015,6 +1029,7 @@ class _Planner:
             present = np.ones(self.n, dtype=bool)
             todo = np.flatnonzero(~placed).tolist()
             while todo:  # taking parts off only frees the others: peel all that can go at once
+                work.charge(work.CONTACT_FREEDOM * len(todo))
                 off = [i for i in todo if contact_freedom(i, self.G, self.R, present, self.box, self.robot_radius,
                                                           0.0, 0.0, self.gap) > 0.0]
                 if not off:
@@ -1091,6 +1106,7 @@ class _Planner:
         grid = self.guard
         # one labelling of the stacked layers, 8-connected within each layer only
         labels, count = label(np.stack(layers).reshape(len(layers), grid.ny, grid.nx), structure=_IN_LAYER)
+        work.charge(work.PAIR_LABEL)
         return kernels.main_class(labels.reshape(len(layers), grid.n), count, np.stack(links), near, PAIR_OUT_SHARE)
 
     def _pair_classes_numpy(self, i: int, present: np.ndarray) -> bool:
@@ -1207,7 +1223,7 @@ class _Planner:
                 if end.reason == Reason.ASSEMBLED:
                     return out, ""
                 if end.reason == Reason.STEP_BUDGET:
-                    return None, f"no plan in the time left ({tries} tries)"
+                    return None, f"no plan in the {self.spent or 'time'} left ({tries} tries)"
                 tries += 1
                 t = self._backtrack_point(self.remaining(P))
                 if t is None:  # every parking tried: start again, in another order
@@ -1301,10 +1317,11 @@ class _Planner:
                 if step is None and self.relaxed:  # the search needs no survey
                     return moves, _End(Reason.FIXED_POINT, Cause.CRITICAL, "stuck"), (P, r, self.buffered)
                 if step is None:
-                    deadline, self.deadline = self.deadline, math.inf  # the survey is cheap and must finish
+                    # the survey is cheap and must finish
+                    (deadline, work), (self.deadline, self.work_stop) = (self.deadline, self.work_stop), (math.inf,) * 2
                     assert f is not None
                     end = self.diagnose(P, f)
-                    self.deadline = deadline
+                    self.deadline, self.work_stop = deadline, work
                     return moves, end, (P, r, self.buffered)
                 self.history.append((P.copy(), r.copy(), self.buffered.copy(), len(moves), step))
                 for mv in step[: budget - len(moves)]:
@@ -1319,7 +1336,10 @@ class _Planner:
                     return moves, _End(Reason.FIXED_POINT, Cause.CRITICAL, "stuck: cycle"), (P, r, self.buffered)
         except _OutOfTime:
             left = _listed(self.remaining(P))
-            why = f"budget: time ({self.time_limit:g} s spent, parts {left} off goal)"
+            if self.spent == "work":
+                why = f"budget: work ({self.work_limit:g} s of work spent, parts {left} off goal)"
+            else:
+                why = f"budget: time ({self.time_limit:g} s spent, parts {left} off goal)"
             return moves, _End(Reason.STEP_BUDGET, Cause.NONE, why), (P, r, self.buffered)
 
 
@@ -1330,8 +1350,8 @@ def _listed(parts: list[int]) -> str:
 # ---------------------------------------------------------------------------- entry point
 
 
-def plan(problem: Problem, params: Params | None = None, *, resolution: float | None = None, time_limit_s: float = 10.0,
-         n_angles: int = 36) -> RunResult:
+def plan(problem: Problem, params: Params | None = None, *, resolution: float | None = None,
+         time_limit_s: float | None = None, work_s: float | None = None, n_angles: int = 36) -> RunResult:
     """Plan the assembly of ``problem`` one part at a time; the result reads like a reactive run.
 
     ``resolution`` is the grid spacing of the configuration-space searches (default: coarse
@@ -1340,18 +1360,29 @@ def plan(problem: Problem, params: Params | None = None, *, resolution: float | 
     number of contact directions tried per move (plus pushing and pulling along the
     straight line to the destination). ``params`` supplies ``mate_tol`` (the robot attaches
     at half of it, and every planned motion keeps at least that clearance unless it starts
-    or ends closer) and ``pi_budget_switches_per_part``. ``time_limit_s`` is CPU time (of
-    this process), so a run's budget does not depend on what else the machine is doing, and
-    it is the whole call's: the feasibility check, the planning and laying the plan out.
+    or ends closer), ``pi_budget_switches_per_part`` and the two limits, which the keywords
+    override. ``work_s`` (``planner_work_s``) is work counted in seconds of a reference machine
+    (:mod:`pipeline.baseline.work`): it ends a run at the same point on every machine, so the
+    plan is replayed bit for bit anywhere. ``time_limit_s`` (``planner_time_s``) is CPU time
+    (of this process, so other load does not count), a guard: a run it ends depends on the
+    machine. Both are the whole call's: the feasibility check, the planning and the layout.
     """
     started = time.process_time()
     p = params or Params()
+    time_limit_s = p.planner_time_s if time_limit_s is None else time_limit_s
+    work_s = p.planner_work_s if work_s is None else work_s
+    with work.metered() as meter:
+        return _plan(problem, p, resolution, n_angles, time_limit_s, work_s, started, meter)
+
+
+def _plan(problem: Problem, p: Params, resolution: float | None, n_angles: int, time_limit_s: float, work_s: float,
+          started: float, meter: work.Meter) -> RunResult:
     verdict = feasibility(problem, p.goal_tol, p.mate_tol)
     if verdict.infeasible:  # proved: no plan exists, do not search for one
         end = _End(Reason.FIXED_POINT, Cause.CLEARANCE,
                    f"infeasible: {verdict.check} (parts {_listed(list(verdict.parts))}): {verdict.detail}")
         return assemble_result(problem, p, [], end, 0)
-    planner = _Planner(problem, p, resolution, n_angles, time_limit_s, started)
+    planner = _Planner(problem, p, resolution, n_angles, time_limit_s, started, work_s, meter)
     moves, end = planner.solve()
     return assemble_result(problem, p, moves, end, planner.evaluations)
 

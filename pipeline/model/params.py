@@ -18,6 +18,9 @@ NEXT_PART_RULES = ("steepest", "clear-path", "farthest", "round-robin", "nearest
 METHODS = ("reactive", "planner", "sequenced")
 
 
+_ZERO_OK = ("pi_budget_switches_per_part",)  # integer parameters where 0 means none
+
+
 @dataclass(frozen=True)
 class Params:
     """Parameters of the reactive scheme.
@@ -66,6 +69,13 @@ class Params:
             (the robot by goto segments, the towed part by move-part segments) and pushes each
             part into its goal from a staging point outside it.
         k_goto: exponent of the squared distance to the point in the goto controller.
+        planner_work_s: the ``planner`` method's budget a run: its operations counted, each
+            weighted by its CPU cost on a reference machine, in seconds of that machine
+            (pipeline.baseline.work). It ends a run at the same point on every machine, so a
+            run it ends is replayed bit for bit anywhere.
+        planner_time_s: the ``planner`` method's CPU-time limit a run (this process's CPU
+            time), a guard well above the work budget: a run it ends (``budget: time``)
+            depends on the machine's speed.
 
     """
 
@@ -100,6 +110,8 @@ class Params:
     seq_attempts: int = 3
     seq_route: bool = False
     k_goto: float = 4.0
+    planner_work_s: float = 10.0
+    planner_time_s: float = 60.0
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -115,8 +127,8 @@ class Params:
                     isinstance(v, float) and v.is_integer()
                 ):
                     raise InputError(f"params.{f.name}: expected an integer, got {v!r}")
-                if v < (0 if f.name == "pi_budget_switches_per_part" else 1):
-                    raise InputError(f"params.{f.name}: must be at least 1, got {v!r}")
+                if v < (0 if f.name in _ZERO_OK else 1):
+                    raise InputError(f"params.{f.name}: must be at least {0 if f.name in _ZERO_OK else 1}, got {v!r}")
                 object.__setattr__(self, f.name, int(v))
             elif f.type == "bool":
                 if not isinstance(v, bool):

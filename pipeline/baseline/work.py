@@ -1,0 +1,76 @@
+"""The planner's clock: work counted, not time measured.
+
+A CPU-time limit ends a run wherever the machine's speed puts it, so the same instance can
+assemble on one machine and not on another: the hard benchmark's fill-0.20 slice gave 54 of 80
+at 10 s on the machine of 2026-12-15 and 43 of 80, with the same code, on that of 2026-12-17.
+The work limit counts the operations the planner spends its time in, each weighted by what it
+cost on a reference machine, so it ends a run at the same point everywhere and a run it ends
+is replayed bit for bit anywhere.
+
+The weights are microseconds of the reference machine (2026-12-17, the project's 2-core
+x86_64 VM): a non-negative least-squares fit of CPU time on these counts, from every half
+second of the planner's runs on the fill-0.20 slice. Over those 80 runs the work clock's
+estimate of a run's CPU time is within 0.93-1.05 of the measured one for 80 % of them and
+within 0.63-1.10 for all. A weight covers the Python around its operation too, which is why
+a call can cost far more than its compiled loop.
+
+Meters are per context (``contextvars``), so plans in concurrent threads count apart, and
+code outside ``metered`` charges nothing.
+"""
+
+from __future__ import annotations
+
+import contextlib
+from collections.abc import Iterator
+from contextvars import ContextVar
+
+# microseconds of the reference machine per counted operation (see the module docstring)
+SEARCH_NODE = 0.205  # a node a grid search reaches (searches answered by the memo are free)
+LAYER_NODE = 0.474  # a node the layered search (the towing graph) reaches
+MASK_PAIR = 5.10  # a (body disk, obstacle) pair of a free mask computed
+LABEL = 254.0  # a component labelling of a grid computed
+PAIR_LABEL = 1358.0  # the pair peel's labelling of its stack of grasp layers
+NEAR = 42.0  # a query of the grid nodes near a point
+CLEAR = 84.5  # a Body.clear call (a batch of swept segments)
+GAPS = 137.5  # a Body.gaps call
+CONTACT_FREEDOM = 430.0  # a contact-freedom test of the placement peel
+SPOT_POINT = 0.288  # a point of the open-spot gaps
+TICK = 10.0  # a turn of the planner's loops (``_Planner._tick``)
+
+
+class Meter:
+    """Reference-machine microseconds of work charged so far."""
+
+    __slots__ = ("us",)
+
+    def __init__(self) -> None:
+        self.us = 0.0
+
+    @property
+    def seconds(self) -> float:
+        return self.us / 1e6
+
+
+_METER: ContextVar[Meter | None] = ContextVar("pipeline.baseline.work", default=None)
+
+
+def charge(us: float) -> None:
+    """Add ``us`` to the current meter, if any."""
+    meter = _METER.get()
+    if meter is not None:
+        meter.us += us
+
+
+@contextlib.contextmanager
+def metered() -> Iterator[Meter]:
+    """A fresh meter that every ``charge`` in this context adds to, until the block ends; its
+    total then goes to the meter around it, if any (so a caller can meter a ``plan``)."""
+    outer = _METER.get()
+    meter = Meter()
+    token = _METER.set(meter)
+    try:
+        yield meter
+    finally:
+        _METER.reset(token)
+        if outer is not None:
+            outer.us += meter.us
