@@ -561,3 +561,33 @@ def test_no_buffer_spot_in_a_pocket_of_placed_parts():
     home = pl._homeward(P, 0)
     node = lambda x, y: int(np.argmin(np.linalg.norm(pl.grid.nodes - [x, y], axis=1)))  # noqa: E731
     assert not home[node(3.0, 3.0)] and home[node(20.0, 20.0)] and home[node(35.0, 5.0)]
+
+
+@pytest.mark.parametrize("run_id", ["n08-d0.35-f0.200-compact-01", "n08-f0.200-scattered-02"])
+def test_a_blocker_is_skipped_only_when_none_of_its_buffer_moves_unblocks(run_id):
+    """Issue 10: ``_could_place`` (part j towed home were part k gone) lets ``unblock`` skip a
+    blocker's buffer moves. It must be a relaxation: wherever it says no, no buffer move of k
+    leaves j a plan. Checked over every stuck part and blocker of the start state; some pairs
+    are skipped and some buffer moves do unblock, so the check is not vacuous."""
+    from pipeline.baseline.planner import _Planner
+
+    spec = {r.run_id: r for r in load_study("hard").runs}[run_id]
+    p = spec.problem
+    pl = _Planner(p, spec.params, None, 36, 100.0)
+    P, r = np.array(p.starts, dtype=float), np.array(p.robot_start, dtype=float)
+    f = pl.robot_field(P, r)
+    skipped = unblocked = 0
+    for j in pl.remaining(P):
+        for k in [*pl.blockers(P, j), j]:
+            could = k == j or pl._could_place(P, j, k)
+            helps = pl._helps(P, j, k)
+            for bm in pl.buffer_moves(P, k, j, f):
+                P2 = P.copy()
+                P2[k] = bm.tow[-1]
+                mv = pl.plan_move(P2, j, pl.robot_field(P2, bm.tow[-1] + bm.offset))
+                assert could or mv is None, (j, k)
+                ok = mv is not None and pl._peel_ok(P2, j)  # what unblock takes
+                assert helps or not ok, (j, k)
+                unblocked += ok
+            skipped += not helps
+    assert skipped and unblocked

@@ -213,6 +213,7 @@ class _Planner:
         self.pair_peels: dict[tuple[int, bytes], bool] = {}  # see _pair_peel_ok
         self.pair_outs: dict[tuple[int, bytes], bool] = {}  # see _pair_out
         self.connected: dict[tuple[int, int, bytes], bool] = {}  # see _connected
+        self.could: dict[tuple[int, int, int, bytes], bool] = {}  # see _could_place
         self.node_dists: dict[tuple[int, bytes], np.ndarray] = {}  # see _node_dist
         self.unbanned: dict[tuple[int, int], tuple[list, int, np.ndarray]] = {}  # see _unbanned
         self.spots: dict[tuple[int, int, int, bytes], list[np.ndarray]] = {}  # see _spot_masks
@@ -722,6 +723,8 @@ class _Planner:
         for k in ks:
             if self.buffered[k] + used.count(k) >= self.buffer_cap:
                 continue
+            if depth == 1 and not self._helps(P, j, k):
+                continue  # no spot of k's helps: not one of its buffer moves is worth trying
             for bm in self.buffer_moves(P, k, j, f, per_level=1 if used else 2):
                 self._tick()
                 P2 = P.copy()
@@ -735,6 +738,61 @@ class _Planner:
                     if rest is not None:
                         return [bm, *rest]
         return None
+
+    def _helps(self, P: np.ndarray, j: int, k: int) -> bool:
+        """Whether a buffer move of part k might let part j be placed next: False only when
+        a test that holds alike for every spot of k's fails. The placement guard (``_peel_ok``)
+        sees the same placed parts after any of them (k off its goal, never on it: the spots
+        keep off it), and ``_could_place`` has k gone."""
+        placed = self._placed(P)
+        if k != j:
+            placed[k] = False
+        placed[j] = True
+        return self._peelable(placed) and (k == j or self._could_place(P, j, k))
+
+    def _could_place(self, P: np.ndarray, j: int, k: int) -> bool:
+        """Whether part j could be towed to its goal at all were part k gone: a relaxation of
+        ``plan_move`` after any buffer move of k (fewer obstacles, the robot's travel ignored),
+        so when it fails, every buffer move of k fails to unblock j and none is tried.
+
+        Its disk alone first (one labelling: the pair's free space lies inside the disk's), then
+        the pair for each contact direction that fits at both ends; a direction passes on a
+        clear straight tow or a source linked to the goal, the tests ``plan_move`` needs. Cached
+        per state: the greedy asks it again after every placement elsewhere.
+        """
+        key = (id(self.grid), j, k, P.tobytes())
+        hit = self.could.get(key)
+        if hit is not None:
+            return hit
+        if len(self.could) > 20_000:
+            self.could.clear()
+        keep = (np.arange(self.n) != j) & (np.arange(self.n) != k)
+        C, RC = P[keep], self.R[keep]
+        dest = self.G[j]
+
+        def linked(body: Body) -> bool:
+            if body.clear(P[j], dest, C, RC, self.box, self.eps)[0]:
+                return True
+            free = self.grid.free(body, C, RC, self.eps)
+            src = self.grid.connect(P[j], free, self._clear_check(body, C, RC))
+            return bool(src[0].size) and self._linked(free, src[0], dest)
+
+        ok = Body([[0.0, 0.0]], [self.R[j]]).gap(dest, C, RC, self.box) > 0 and linked(Body([[0.0, 0.0]], [self.R[j]]))
+        if ok:
+            d = dest - P[j]
+            straight = float(np.linalg.norm(d))
+            units = self.units if straight == 0 else np.vstack([-d / straight, d / straight, self.units])
+            offs = (self.robot_radius + self.R[j] + self.gap) * units
+            fits = (self.robot.gaps(P[j] + offs, C, RC, self.box) > self.eps) \
+                & (self.robot.gaps(dest + offs, C, RC, self.box) > self.eps)
+            ok = False
+            for o in offs[fits]:
+                self._tick()
+                if linked(Body(np.vstack([(0.0, 0.0), o]), [self.R[j], self.robot_radius])):
+                    ok = True
+                    break
+        self.could[key] = ok
+        return ok
 
     # ------------------------------------------------------------------ relocation
 
@@ -1024,6 +1082,10 @@ class _Planner:
         arcs, as the feasibility check's goal-pocket, with no tolerance slack)."""
         placed = np.all(P == self.G, axis=1)
         placed[m] = True
+        return self._peelable(placed)
+
+    def _peelable(self, placed: np.ndarray) -> bool:
+        """``_peel_ok`` for the parts ``placed`` (the one to place among them)."""
         key = placed.tobytes()
         if key not in self.peels:
             present = np.ones(self.n, dtype=bool)

@@ -14,10 +14,29 @@ directions as the paper's quotients, without ever forming beta (up to 1e57).
 from __future__ import annotations
 
 import math
+import sys
 from typing import NamedTuple
 
 import numpy as np
 from numba import njit
+
+
+def start_numba() -> None:
+    """Let numba load its typing registries without probing for BLAS.
+
+    The first compile or cache load of any kernel imports ``numba.np.arraymath``, whose BLAS
+    probe imports ``scipy.linalg`` for ``np.dot`` and the like: 0.3-0.4 s of every process
+    that runs the engine, a third of a worker's start. No kernel here uses BLAS, so the probe
+    is told there is none (numba then refuses ``np.dot`` in a kernel, saying SciPy is
+    missing). Where SciPy's linear algebra is already loaded, the probe is free and runs.
+    """
+    if "numba.np.arraymath" in sys.modules or "scipy.linalg.cython_blas" in sys.modules:
+        return
+    sys.modules["scipy.linalg.cython_blas"] = None  # type: ignore[assignment]  # import fails: no BLAS
+    try:
+        import numba.np.arraymath  # noqa: F401
+    finally:
+        del sys.modules["scipy.linalg.cython_blas"]
 
 # Automaton modes (the paper's s in {next-part, mate-part, move-part}) plus a terminal state.
 MODE_NEXT = 0

@@ -33,6 +33,7 @@ def simulate(problem: Problem, params: Params | None = None) -> RunResult:
     p = params or Params()
     if p.method != "reactive":
         raise ValueError(f"simulate runs the reactive method, not {p.method!r}: use pipeline.solve.solve")
+    K.start_numba()
     trace, events, summary = K.run_automaton(
         np.ascontiguousarray(problem.box),
         problem.robot_radius,
