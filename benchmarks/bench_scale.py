@@ -173,7 +173,10 @@ def main() -> None:
               "a queue message a run): efficiency 0.63 (8.98 s wall, 11.35 s of runs), Dask 1.21x; the 10 500-run "
               "sweep at 42.2 runs/s with a client peak of 914 MB (with a CI run sharing the cores).",
               "- Efficiency falls when runs get faster: the fixed cost of a command stays, and on this VM a run's "
-              "speed depends on what the other core does (12.4 ms a run here, 19 ms at 06:00).", ""]
+              "speed depends on what the other core does (12.4 ms a run here, 19 ms at 06:00).",
+              "- 2026-12-17, numba started without its BLAS probe (`pipeline.engine.kernels.start_numba`): the warm-up "
+              "every command and worker pays (`pipeline.run.runner.warm_up`) took 1.12-1.62 s before and 0.84-1.26 s "
+              "after (four alternating pairs of processes, a checkout of 1dea761's parent against it).", ""]
     (HERE / "scale.md").write_text("\n".join(lines) + "\n")
     print(f"written {HERE / 'scale.md'}")
 

@@ -27,7 +27,8 @@ When no part can reach its goal, a part that blocks one of them (covers its goal
 near it or on its corridor; or the part itself, to re-grasp it from an open spot when no
 contact direction fits both where it is and at its goal) is moved to a buffer position
 clear of the goals and corridors, but only if the blocked part then has a plan: the
-buffer move and the placement are made together. Failing that: a re-grasp (the part towed
+buffer move and the placement are made together (a blocker none of whose spots can help is
+not tried: ``_helps``). Failing that: a re-grasp (the part towed
 to a node where the robot can walk round it to a grasp that fits at its goal, then home);
 a relocation of a part the robot reaches to a spot off the remaining goals, chosen by the
 state it leaves (parts reachable, goals freed: it must improve, so the plan cannot cycle);
