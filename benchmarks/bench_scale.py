@@ -167,6 +167,15 @@ def main() -> None:
                 p.kill()
                 p.wait()
             shutil.rmtree(tmp, ignore_errors=True)
+    if a.skip_big:  # keep the last full run's large-sweep section, saying when it ran
+        old = (HERE / "scale.md").read_text() if (HERE / "scale.md").exists() else ""
+        if "\n## A " in old and "\n## Before" in old:
+            head = old.split("\n", 3)[2]  # the line naming the command, machine and date of that run
+            big = old[old.index("\n## A ") + 1:old.index("\n## Before")].rstrip().split("\n")
+            if not any(x.startswith("From the last full run") for x in big):
+                big[1:1] = ["", f"From the last full run ({head.split(', ', 2)[-1].split(', load')[0]}); "
+                            "later runs of this script had `--skip-big`."]
+            lines += [*big, ""]
     lines += ["## Before", "",
               "- Issue 12's own figures: efficiency 0.46 on the 600-run sweep, Dask 1.48x the local pool.",
               "- This script at 163fc65 (2026-12-15 06:00, a JSON file per checkpoint, a task a run in the local pool, "
@@ -176,7 +185,11 @@ def main() -> None:
               "speed depends on what the other core does (12.4 ms a run here, 19 ms at 06:00).",
               "- 2026-12-17, numba started without its BLAS probe (`pipeline.engine.kernels.start_numba`): the warm-up "
               "every command and worker pays (`pipeline.run.runner.warm_up`) took 1.12-1.62 s before and 0.84-1.26 s "
-              "after (four alternating pairs of processes, a checkout of 1dea761's parent against it).", ""]
+              "after (four alternating pairs of processes, a checkout of 1dea761's parent against it).",
+              "- 2026-12-15 08:53, the full run before this one: "
+              "`--help` 0.158 s, the 600-run sweep 4.86 s on the local pool (efficiency 0.69) and 5.95 s on "
+              "Dask (1.23x), a one-run study 0.93 s, the 2400-run sweep's efficiency 0.81. On 2026-12-17 11:04 the VM "
+              "ran everything about 3-4x slower (`python -c pass` 0.03 s, `--help` 0.46-0.53 s by hand right after).", ""]
     (HERE / "scale.md").write_text("\n".join(lines) + "\n")
     print(f"written {HERE / 'scale.md'}")
 
