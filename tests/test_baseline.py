@@ -563,15 +563,15 @@ def test_no_buffer_spot_in_a_pocket_of_placed_parts():
     assert not home[node(3.0, 3.0)] and home[node(20.0, 20.0)] and home[node(35.0, 5.0)]
 
 
-@pytest.mark.parametrize("run_id", ["n08-d0.35-f0.200-compact-01", "n08-f0.200-scattered-02"])
-def test_a_blocker_is_skipped_only_when_none_of_its_buffer_moves_unblocks(run_id):
+def test_a_blocker_is_skipped_only_when_none_of_its_buffer_moves_unblocks():
     """Issue 10: ``_could_place`` (part j towed home were part k gone) lets ``unblock`` skip a
     blocker's buffer moves. It must be a relaxation: wherever it says no, no buffer move of k
-    leaves j a plan. Checked over every stuck part and blocker of the start state; some pairs
-    are skipped and some buffer moves do unblock, so the check is not vacuous."""
+    leaves j a plan. Checked over every stuck part and blocker of a fill-0.20 start state (and
+    passed on n08-f0.200-scattered-02 too, left out for CI's time); some pairs are skipped and
+    some buffer moves do unblock, so the check is not vacuous."""
     from pipeline.baseline.planner import _Planner
 
-    spec = {r.run_id: r for r in load_study("hard").runs}[run_id]
+    spec = {r.run_id: r for r in load_study("hard").runs}["n08-d0.35-f0.200-compact-01"]
     p = spec.problem
     pl = _Planner(p, spec.params, None, 36, 100.0)
     P, r = np.array(p.starts, dtype=float), np.array(p.robot_start, dtype=float)
