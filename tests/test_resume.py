@@ -69,3 +69,22 @@ def test_interrupted_study_resumes_to_the_same_tables(tmp_path, reference, sig):
     stray = [p for p in out.rglob("*") if p.name.endswith(".tmp")]
     assert not stray
     assert len(list((out / "states").glob("*.parquet"))) == N_RUNS
+
+
+def test_a_ctrl_c_swallowed_mid_run_still_stops_the_study():
+    """A KeyboardInterrupt can be dropped where it lands (a destructor, a callback); the signal
+    is remembered and raised again after the run in flight (the once-seen exit 0 above)."""
+    import os
+
+    from pipeline.cli.progress import _sticky_interrupt
+
+    with _sticky_interrupt() as check:
+        check()  # nothing yet
+        try:
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(1)  # the handler runs here
+        except KeyboardInterrupt:
+            pass  # dropped, as in a destructor
+        with pytest.raises(KeyboardInterrupt):
+            check()
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler

@@ -48,10 +48,12 @@ part), for bends no single grasp gets round. It is deterministic, and gives up a
 of grid work rather than a time, so only the time limit can make two runs differ (the work
 limit cannot: see below). Both skip
 work whose result is known (same plans, less time): a tow search whose ends lie in different
-components of the pair's free grid, the other grasps of a placement that walls a part in
-(which does not depend on the grasp); node distances and connectivity are cached per state,
-and the grid memoizes its free masks, searches and labels (the search revisits states; a repeat
-counts its settled nodes again, so the work limits, and the plans, do not depend on the memo).
+components of the pair's free grid, every tow of a placement that walls a part in
+(which does not depend on the grasp), and the placement guard where a cheaper refusal comes
+first (a goal occupied, no contact direction, a blocker that cannot help); node distances and
+connectivity are cached per state, and the grid memoizes its free masks, searches and labels
+(the search revisits states; a repeat counts its settled nodes again, so the work limits, and
+the plans, do not depend on the memo).
 
 If nothing helps, or the move budget (``4 N``), the time limit (CPU time, ``planner_time_s``) or
 the work limit (grid nodes settled, ``planner_work``) is spent, the planner gives up and says
@@ -76,6 +78,7 @@ are the engine's).
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 from collections.abc import Callable, Iterator
@@ -288,13 +291,16 @@ class _Planner:
         travel, node = self._travel(f, P[m] + offs)
         return [(float(t), o, int(nd)) for t, o, nd in zip(travel, offs, node) if math.isfinite(t)]
 
-    def plan_move(self, P: np.ndarray, m: int, f: _Field, dest: np.ndarray | None = None) -> Move | None:
+    def plan_move(self, P: np.ndarray, m: int, f: _Field, dest: np.ndarray | None = None,
+                  guard: Callable[[], bool] | None = None) -> Move | None:
         """The shortest move of part m to ``dest`` (its goal) over the contact angles, or None.
 
         Branch and bound over the contact directions: each is bounded below by its travel
         plus the straight tow (if that is clear for the pair) or the part's own shortest
         path with no robot attached (one search shared by all directions; the pair's free
         space is a subset of it), and searched on the grid only while it can still win.
+        ``guard()`` False refuses the move; it is asked only once the cheap refusals (the goal
+        occupied, no contact direction) have not: the placement guard costs more than they do.
         """
         dest = self.G[m] if dest is None else dest
         C, RC = self._others(P, m)
@@ -307,7 +313,11 @@ class _Planner:
         if straight > 0:
             units = np.vstack([-d / straight, d / straight, units])  # pushing from behind, pulling ahead
         cands = self._contacts(P, m, f, units, dest)
-        if not cands:
+        if not cands or (guard is not None and not guard()):
+            return None
+        # walling a part in does not depend on the grasp: if this move does, every grasp's does,
+        # so it is refused before any tow is searched (the same answer as after: None)
+        if self._walls_in(P, m, dest):
             return None
         part_clear = bool(part.clear(P[m], dest, C, RC, self.box, self.eps)[0])
         if part_clear:
@@ -342,9 +352,6 @@ class _Planner:
             _, o, node = cands[best[1]]
             after = self._escape(P, m, dest, o, f, walls=False)
             if after is not None:
-                # walling a part in does not depend on the grasp: if this one does, all do
-                if self._walls_in(P, m, dest):
-                    return None
                 break
             refused.add(best[1])
         tow = tows[best[1]][1]
@@ -731,7 +738,7 @@ class _Planner:
                 P2 = P.copy()
                 P2[k] = bm.tow[-1]
                 f2 = self.robot_field(P2, bm.tow[-1] + bm.offset)
-                mv = self.plan_move(P2, j, f2) if self._peel_ok(P2, j) else None
+                mv = self.plan_move(P2, j, f2, guard=functools.partial(self._peel_ok, P2, j))
                 if mv is not None:
                     return [bm, mv]
                 if depth > 1:
@@ -749,7 +756,7 @@ class _Planner:
         if k != j:
             placed[k] = False
         placed[j] = True
-        return self._peelable(placed) and (k == j or self._could_place(P, j, k))
+        return (k == j or self._could_place(P, j, k)) and self._peelable(placed)
 
     def _could_place(self, P: np.ndarray, j: int, k: int) -> bool:
         """Whether part j could be towed to its goal at all were part k gone: a relaxation of
@@ -1209,7 +1216,7 @@ class _Planner:
         for strict in (True, False):
             self.strict = strict
             for m in order:
-                mv = self.plan_move(P, m, f) if self._peel_ok(P, m) else None
+                mv = self.plan_move(P, m, f, guard=functools.partial(self._peel_ok, P, m))
                 if mv is not None:
                     self.strict = True
                     return [mv]

@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+import contextlib
+import signal
+import threading
+from collections.abc import Callable, Iterator
 from typing import Any
 
 import typer
@@ -30,7 +34,7 @@ def run_with_progress(study: Study, outputs: Outputs, executor: Executor, *, fre
     keeps the finished runs and exits 130.
     """
     counts = {"not assembled": 0, "failed": 0}
-    with Progress(
+    with _sticky_interrupt() as check_interrupt, Progress(
         TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
         TextColumn("{task.fields[status]}"), TimeElapsedColumn(), TextColumn("eta"), TimeRemainingColumn(),
         console=err, transient=True, disable=quiet,
@@ -38,6 +42,7 @@ def run_with_progress(study: Study, outputs: Outputs, executor: Executor, *, fre
         task = progress.add_task(f"simulate {study.name}", total=len(study.runs), status="")
 
         def on_progress(run_id: str, row: dict[str, Any] | None, reused: bool) -> None:
+            check_interrupt()
             if row is None:
                 counts["failed"] += 1
             elif not row["success"]:
@@ -57,3 +62,33 @@ def run_with_progress(study: Study, outputs: Outputs, executor: Executor, *, fre
     for run_id, why in result.failed:
         err.print(f"[red]run {run_id} failed:[/] {escape(why)}", highlight=False)
     return result
+
+
+@contextlib.contextmanager
+def _sticky_interrupt() -> Iterator[Callable[[], None]]:
+    """A Ctrl-C that cannot be lost; yields the check to call after each run.
+
+    Python raises KeyboardInterrupt wherever the main thread happens to be, and one raised in a
+    destructor or a weakref callback is printed and dropped, so the study would run on and exit
+    0 (seen once in tests/test_resume.py, under load). The handler also records the signal, and
+    the check raises it again after the run that was in flight.
+    """
+    if threading.current_thread() is not threading.main_thread() \
+            or signal.getsignal(signal.SIGINT) is not signal.default_int_handler:
+        yield lambda: None  # someone else handles Ctrl-C here (a test harness, an embedding app)
+        return
+    seen: list[int] = []
+
+    def handler(signum: int, frame: object) -> None:
+        seen.append(signum)
+        raise KeyboardInterrupt
+
+    def check() -> None:
+        if seen:
+            raise KeyboardInterrupt
+
+    signal.signal(signal.SIGINT, handler)
+    try:
+        yield check
+    finally:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
