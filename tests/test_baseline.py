@@ -591,3 +591,36 @@ def test_a_blocker_is_skipped_only_when_none_of_its_buffer_moves_unblocks():
                 unblocked += ok
             skipped += not helps
     assert skipped and unblocked
+
+
+def test_a_placement_that_walls_a_part_in_is_refused_before_any_tow_is_searched():
+    """Issue 10: walling a part in does not depend on the grasp, so ``plan_move`` refuses such a
+    placement before it searches a single tow or checks the robot's escape (it used to find the
+    best tow and check the escape first: 4.2 of a 9.75 s run's work). Every other placement is still planned. Checked
+    over the buffer moves of every blocker of a fill-0.20 start state; some placements are
+    refused this way, so the check is not vacuous."""
+    from pipeline.baseline.planner import _Planner
+
+    spec = {r.run_id: r for r in load_study("hard").runs}["n08-d0.35-f0.200-compact-04"]
+    p = spec.problem
+    pl = _Planner(p, spec.params, None, 36, 100.0)
+    tows = []  # tow searches and escape checks: what a refusal used to cost
+    search, escape = pl._tow, pl._escape
+    pl._tow = lambda *a, **k: tows.append(a[1]) or search(*a, **k)  # type: ignore[method-assign]
+    pl._escape = lambda *a, **k: tows.append(a[1]) or escape(*a, **k)  # type: ignore[method-assign]
+    P, r = np.array(p.starts, dtype=float), np.array(p.robot_start, dtype=float)
+    f = pl.robot_field(P, r)
+    refused = planned = 0
+    for j in pl.remaining(P):
+        for k in pl.blockers(P, j):
+            for bm in pl.buffer_moves(P, k, j, f):
+                P2 = P.copy()
+                P2[k] = bm.tow[-1]
+                walls = pl._walls_in(P2, j, pl.G[j])
+                del tows[:]
+                mv = pl.plan_move(P2, j, pl.robot_field(P2, bm.tow[-1] + bm.offset))
+                if walls:
+                    assert mv is None and not tows, (j, k)
+                    refused += 1
+                planned += mv is not None
+    assert refused and planned
