@@ -564,9 +564,9 @@ def test_no_buffer_spot_in_a_pocket_of_placed_parts():
 
 
 def test_a_blocker_is_skipped_only_when_none_of_its_buffer_moves_unblocks():
-    """Issue 10: ``_could_place`` (part j towed home were part k gone) lets ``unblock`` skip a
-    blocker's buffer moves. It must be a relaxation: wherever it says no, no buffer move of k
-    leaves j a plan. Checked over every stuck part and blocker of a fill-0.20 start state (and
+    """Issue 10: ``_could_place`` (part j towed home were part k gone) and ``_walls_off`` (placing
+    j walls another part off among the placed ones, whatever k's spot) let ``unblock`` skip a
+    blocker's buffer moves. Wherever they say no, no buffer move of k must leave j a plan. Checked over every stuck part and blocker of a fill-0.20 start state (and
     passed on n08-f0.200-scattered-02 too, left out for CI's time); some pairs are skipped and
     some buffer moves do unblock, so the check is not vacuous."""
     from pipeline.baseline.planner import _Planner
@@ -576,11 +576,15 @@ def test_a_blocker_is_skipped_only_when_none_of_its_buffer_moves_unblocks():
     pl = _Planner(p, spec.params, None, 36, 100.0)
     P, r = np.array(p.starts, dtype=float), np.array(p.robot_start, dtype=float)
     f = pl.robot_field(P, r)
-    skipped = unblocked = 0
+    skipped = unblocked = walled = 0
     for j in pl.remaining(P):
         for k in [*pl.blockers(P, j), j]:
             could = k == j or pl._could_place(P, j, k)
             helps = pl._helps(P, j, k)
+            placed = pl._placed(P)
+            placed[k] = placed[k] and k == j
+            after = placed | (np.arange(pl.n) == j)
+            walled += could and pl._walls_off(placed, after, P, j, k)  # skipped for walling a part off
             for bm in pl.buffer_moves(P, k, j, f):
                 P2 = P.copy()
                 P2[k] = bm.tow[-1]
@@ -590,7 +594,7 @@ def test_a_blocker_is_skipped_only_when_none_of_its_buffer_moves_unblocks():
                 assert helps or not ok, (j, k)
                 unblocked += ok
             skipped += not helps
-    assert skipped and unblocked
+    assert skipped and unblocked and walled
 
 
 def test_a_placement_that_walls_a_part_in_is_refused_before_any_tow_is_searched():

@@ -446,17 +446,21 @@ class _Planner:
         """``_connected`` among the placed parts only: whether part i could still slide to its
         goal if every part not yet placed were out of the way. Placed parts move again only
         to unblock, so a placement that closes this closes it for good, most likely."""
-        placed = self._placed(P)
+        return self._open_among(self._placed(P), i, P[i])
+
+    def _open_among(self, placed: np.ndarray, i: int, at: np.ndarray) -> bool:
+        """``_open`` for part i at ``at`` among the parts ``placed`` (i itself left out)."""
+        placed = placed.copy()
         placed[i] = False
-        key = (id(self.grid), -1 - i, placed.tobytes() + P[i].tobytes())
+        key = (id(self.grid), -1 - i, placed.tobytes() + at.tobytes())
         if key not in self.connected:
             if len(self.connected) > 20_000:
                 self.connected.clear()
-            C, RC = P[placed], self.R[placed]
+            C, RC = self.G[placed], self.R[placed]  # placed parts sit exactly on their goals
             body = Body([[0.0, 0.0]], [self.R[i]])
             lab = self.grid.components(self.grid.free(body, C, RC, self.eps))
             near = 3.0 * self.grid.res
-            a = lab[self.grid.near(P[i], near)]
+            a = lab[self.grid.near(at, near)]
             b = lab[self.grid.near(self.G[i], near)]
             self.connected[key] = bool(np.intersect1d(a[a > 0], b[b > 0]).size)
         return self.connected[key]
@@ -751,12 +755,21 @@ class _Planner:
         """Whether a buffer move of part k might let part j be placed next: False only when
         a test that holds alike for every spot of k's fails. The placement guard (``_peel_ok``)
         sees the same placed parts after any of them (k off its goal, never on it: the spots
-        keep off it), and ``_could_place`` has k gone."""
+        keep off it), and so does ``_walls_off``; ``_could_place`` has k gone. Cheapest first."""
         placed = self._placed(P)
         if k != j:
             placed[k] = False
-        placed[j] = True
-        return (k == j or self._could_place(P, j, k)) and self._peelable(placed)
+        after = placed.copy()
+        after[j] = True
+        return (k == j or self._could_place(P, j, k)) and not self._walls_off(placed, after, P, j, k) \
+            and self._peelable(after)
+
+    def _walls_off(self, placed: np.ndarray, after: np.ndarray, P: np.ndarray, j: int, k: int) -> bool:
+        """Whether placing part j walls off, among the placed parts, some part other than j and k
+        (``_walls_in``'s refusal that always holds): the same after every buffer move of k, since
+        it sees only the placed parts (k off its goal) and the others where they are."""
+        return any(self._open_among(placed, i, P[i]) and not self._open_among(after, i, P[i])
+                   for i in np.flatnonzero(~after).tolist() if i != k)
 
     def _could_place(self, P: np.ndarray, j: int, k: int) -> bool:
         """Whether part j could be towed to its goal at all were part k gone: a relaxation of
