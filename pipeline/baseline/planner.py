@@ -221,6 +221,7 @@ class _Planner:
         self.node_dists: dict[tuple[int, bytes], np.ndarray] = {}  # see _node_dist
         self.unbanned: dict[tuple[int, int], tuple[list, int, np.ndarray]] = {}  # see _unbanned
         self.spots: dict[tuple[int, int, int, bytes], list[np.ndarray]] = {}  # see _spot_masks
+        self.opens: dict[tuple[int, int, bytes], np.ndarray] = {}  # see _open_spots
 
     # ------------------------------------------------------------------ helpers
 
@@ -625,8 +626,7 @@ class _Planner:
             return ok
 
         if k == j:
-            C, RC = self._others(P, k)
-            open_ = self._disk_gaps(c, k, C, RC) > room + 4 * self.eps
+            open_ = self._open_spots(P, k)
             if level == 0:
                 return open_ & off_goals(room) & off_corridors(0.0)
             return open_ & off_goals(0.0) if level == 1 else open_
@@ -636,6 +636,18 @@ class _Planner:
         if level == 1:
             return off_goals(0.0) & off_corridors(0.0) & (near_j > room)
         return off_goals(0.0) & (near_j > self.robot_radius)
+
+    def _open_spots(self, P: np.ndarray, k: int) -> np.ndarray:
+        """Grid nodes where part k's disk has room for the robot all round (re-grasp spots), the
+        same at every level of ``_spot_level``: cached per state."""
+        key = (id(self.grid), k, P.tobytes())
+        hit = self.opens.get(key)
+        if hit is None:
+            if len(self.opens) > 100:
+                self.opens.clear()
+            C, RC = self._others(P, k)
+            hit = self.opens[key] = self._disk_gaps(self.grid.nodes, k, C, RC) > 2 * self.robot_radius + 4 * self.eps
+        return hit
 
     def _tow_fields(self, P: np.ndarray, k: int, f: _Field) -> list[tuple[float, np.ndarray, int, Search]]:
         """Shortest-path fields of part k in tow, from where it is, for up to BUFFER_ANGLES
