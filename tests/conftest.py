@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import signal
+
 import numpy as np
 import pytest
 
@@ -9,6 +11,13 @@ from pipeline.model.paper import random_configuration
 from pipeline.model.problem import Problem
 
 BOX = np.array([0.0, 40.0, 0.0, 40.0])
+
+# A shell that starts the suite in the background without job control (`cmd &` in a script,
+# `nohup`) makes it ignore SIGINT, and an ignored signal stays ignored through exec: every
+# subprocess the Ctrl-C tests interrupt (studies, viewers, the rerun server) would ignore it
+# and they would fail at their timeouts. Take Ctrl-C back; children then inherit the default.
+if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
 def random_problem(seed: int, n: int = 4, box: np.ndarray = BOX, rho_r: float = 2.0) -> Problem:

@@ -73,7 +73,7 @@ def test_interrupted_study_resumes_to_the_same_tables(tmp_path, reference, sig):
 
 def test_a_ctrl_c_swallowed_mid_run_still_stops_the_study():
     """A KeyboardInterrupt can be dropped where it lands (a destructor, a callback); the signal
-    is remembered and raised again after the run in flight (the once-seen exit 0 above)."""
+    is remembered and raised again after the run in flight."""
     import os
 
     from pipeline.cli.progress import _sticky_interrupt

@@ -70,8 +70,9 @@ def _sticky_interrupt() -> Iterator[Callable[[], None]]:
 
     Python raises KeyboardInterrupt wherever the main thread happens to be, and one raised in a
     destructor or a weakref callback is printed and dropped, so the study would run on and exit
-    0 (seen once in tests/test_resume.py, under load). The handler also records the signal, and
-    the check raises it again after the run that was in flight.
+    0. The handler also records the signal, and the check raises it again after the run that was
+    in flight. A process that ignores SIGINT (started in the background by a script) keeps
+    ignoring it.
     """
     if threading.current_thread() is not threading.main_thread() \
             or signal.getsignal(signal.SIGINT) is not signal.default_int_handler:
