@@ -277,7 +277,7 @@ def test_search_assembles_where_the_greedy_plan_gets_stuck():
     """Issue 10: on this fill-0.20 instance the greedy plan gets stuck (no tow of part 0 fits
     where it has left it); the search that runs on the remaining CPU time (backtracking over parkings)
     assembles it, with a safe plan, within the move budget, and the same plan twice."""
-    from pipeline.baseline.planner import MOVES_PER_PART, _Planner
+    from pipeline.baseline.planner import SEARCH_MOVES_PER_PART, _Planner
     from pipeline.trajectory import Reason
 
     spec = {r.run_id: r for r in load_study("hard").runs}["n08-d0.35-f0.200-compact-03"]
@@ -287,10 +287,34 @@ def test_search_assembles_where_the_greedy_plan_gets_stuck():
     assert end.reason == Reason.FIXED_POINT and end.failure.startswith("stuck: ")
     res = plan(p, spec.params)
     assert res.success, res.failure
-    assert res.switches <= MOVES_PER_PART * p.n_parts
+    assert res.switches <= SEARCH_MOVES_PER_PART * p.n_parts
     check_plan(p, res, spec.params)
     again = plan(p, spec.params)
     assert np.array_equal(res.trace, again.trace) and np.array_equal(res.events, again.events)
+
+
+def test_the_search_fills_a_dense_cluster_taking_placed_parts_off_again():
+    """Issue 10: this fill-0.20 compact instance assembles only with a plan longer than the greedy
+    plan's move budget (4 N; the search's is 6 N) that takes parts off their goals and comes back
+    to sets of placed parts it had left: the search used to cut such a plan at the first repeat
+    (``_circles``), and failed here. The plan is safe."""
+    from pipeline.baseline.planner import MOVES_PER_PART, SEARCH_MOVES_PER_PART
+    from pipeline.trajectory import event_columns
+
+    spec = {r.run_id: r for r in load_study("hard").runs}["n12-d0.35-f0.200-compact-08"]
+    p, n = spec.problem, spec.problem.n_parts
+    res = plan(p, spec.params)
+    assert res.success, res.failure
+    assert MOVES_PER_PART * n < res.switches <= SEARCH_MOVES_PER_PART * n
+    check_plan(p, res, spec.params)
+    # the placed parts after each move (placements are exact)
+    ends = event_columns(res.events)["step"][3::3][: res.switches].astype(int)
+    trace, goals = np.asarray(res.trace), np.asarray(p.goals)
+    sets = [tuple(np.all(trace[row, 6:6 + 2 * n].reshape(n, 2) == goals, axis=1)) for row in [0, *ends]]
+    taken_off = [k for k in range(1, len(sets)) if any(a and not b for a, b in zip(sets[k - 1], sets[k]))]
+    returns = [(i, j) for i in range(len(sets)) for j in range(i + 2, len(sets))
+               if any(sets[i]) and sets[j] == sets[i] and any(sets[k] != sets[i] for k in range(i, j))]
+    assert taken_off and returns
 
 
 def test_towing_graph_changes_grasp_where_no_single_grasp_fits():

@@ -55,7 +55,7 @@ connectivity are cached per state, and the grid memoizes its free masks, searche
 (the search revisits states; a repeat counts its settled nodes again, so the work limits, and
 the plans, do not depend on the memo).
 
-If nothing helps, or the move budget (``4 N``), the time limit (CPU time, ``planner_time_s``) or
+If nothing helps, or the move budget (``4 N``; the search's ``6 N``), the time limit (CPU time, ``planner_time_s``) or
 the work limit (grid nodes settled, ``planner_work``) is spent, the planner gives up and says
 why (``RunResult.failure``, the runs table's ``failure_reason``): ``stuck: no part can move
 (...)`` with, for each part left, whether the robot cannot reach it, its goal is occupied or no
@@ -99,6 +99,8 @@ from pipeline.trajectory import REASONS, Cause, Mode, Reason, RunResult, Trace
 
 ROW_SPACING = 0.25  # largest distance between logged rows along a path
 MOVES_PER_PART = 4  # the move budget is MOVES_PER_PART * N
+SEARCH_MOVES_PER_PART = 6  # the search's move budget, a part (see _search)
+CYCLE_REPEATS = 6  # a placed set seen this often before ends a search attempt (see _circles)
 BUFFERS_PER_PART = 2  # a part goes to a buffer at most this often
 BLOCKERS_PER_PART = 4  # blockers tried per stuck part
 BUFFER_ANGLES = 12  # contact directions searched for a buffer position
@@ -1303,9 +1305,10 @@ class _Planner:
         before it. When every parking is banned, start again from the start in another
         dependency order (edge weights and keys scaled at random, a fixed seed per restart).
         Each step of the search may settle at most SEARCH_STEP_WORK grids' worth of nodes (a
-        step that fails costs several times one that succeeds), and a plan that takes a part
-        off its goal only to come back to parts placed before is cut (``_circles``). All of
-        it is deterministic; only the time limit ends it early.
+        step that fails costs several times one that succeeds), a plan may have up to
+        SEARCH_MOVES_PER_PART moves a part (the greedy plan MOVES_PER_PART), and a plan that
+        keeps taking parts off their goals only to come back to parts placed before is cut
+        (``_circles``). All of it is deterministic; only the time limit ends it early.
         """
         self.buffer_cap = SEARCH_BUFFERS_PER_PART
         self.relaxed = True
@@ -1343,11 +1346,14 @@ class _Planner:
 
     def _circles(self, step: list[Move], P: np.ndarray) -> bool:
         """Whether the search goes round in circles: the step took a part off its goal, and
-        the same parts are placed as before an earlier step of this plan."""
+        the same parts are placed as before CYCLE_REPEATS earlier steps of this plan. Not at the
+        first repeat: taking a placed part off to let another pass and placing it again is how
+        a dense goal cluster gets filled (cut at the first, the fill-0.20 slice assembled 48 of
+        80, at six 56: benchmarks/planner.md); the move budget bounds the rest."""
         before = self.history[-1][0]
         if not any(mv.buffer and np.array_equal(before[mv.part], self.G[mv.part]) for mv in step):
             return False
-        return any(np.array_equal(self._placed(P), self._placed(h[0])) for h in self.history)
+        return sum(np.array_equal(self._placed(P), self._placed(h[0])) for h in self.history) >= CYCLE_REPEATS
 
     def _backtrack_point(self, left: list[int]) -> int | None:
         """The step of the plan so far to take back: the last one that parked a part still
@@ -1367,7 +1373,7 @@ class _Planner:
                  moves: list[Move]) -> tuple[list[Move], _End, tuple[np.ndarray, np.ndarray, np.ndarray]]:
         """The greedy loop from state (P, r) after ``moves``: (moves, how it ended, the final
         state (P, r, buffer counts)). Time running out ends it with ``budget: time``."""
-        budget = MOVES_PER_PART * self.n
+        budget = (SEARCH_MOVES_PER_PART if self.relaxed else MOVES_PER_PART) * self.n
         after: tuple[Grid, _Field] | None = None  # the robot's field after the last move
         grids = self.grids
         f = None
