@@ -55,7 +55,7 @@ connectivity are cached per state, and the grid memoizes its free masks, searche
 (the search revisits states; a repeat counts its settled nodes again, so the work limits, and
 the plans, do not depend on the memo).
 
-If nothing helps, or the move budget (``4 N``; the search's ``6 N``), the time limit (CPU time, ``planner_time_s``) or
+If nothing helps, or the move budget (``4 N``; the search's ``8 N``), the time limit (CPU time, ``planner_time_s``) or
 the work limit (grid nodes settled, ``planner_work``) is spent, the planner gives up and says
 why (``RunResult.failure``, the runs table's ``failure_reason``): ``stuck: no part can move
 (...)`` with, for each part left, whether the robot cannot reach it, its goal is occupied or no
@@ -99,7 +99,7 @@ from pipeline.trajectory import REASONS, Cause, Mode, Reason, RunResult, Trace
 
 ROW_SPACING = 0.25  # largest distance between logged rows along a path
 MOVES_PER_PART = 4  # the move budget is MOVES_PER_PART * N
-SEARCH_MOVES_PER_PART = 6  # the search's move budget, a part (see _search)
+SEARCH_MOVES_PER_PART = 8  # the search's move budget, a part (see _search)
 CYCLE_REPEATS = 6  # a placed set seen this often before ends a search attempt (see _circles)
 BUFFERS_PER_PART = 2  # a part goes to a buffer at most this often
 BLOCKERS_PER_PART = 4  # blockers tried per stuck part
@@ -1349,7 +1349,7 @@ class _Planner:
         the same parts are placed as before CYCLE_REPEATS earlier steps of this plan. Not at the
         first repeat: taking a placed part off to let another pass and placing it again is how
         a dense goal cluster gets filled (cut at the first, the fill-0.20 slice assembled 48 of
-        80, at six 56: benchmarks/planner.md); the move budget bounds the rest."""
+        80, at six 56, and 58 with 8 N moves: benchmarks/planner.md); the move budget bounds the rest."""
         before = self.history[-1][0]
         if not any(mv.buffer and np.array_equal(before[mv.part], self.G[mv.part]) for mv in step):
             return False
