@@ -126,6 +126,9 @@ def main() -> None:
                       f"| local pool ({cores} processes) | {lw:.2f} s | {lc:.2f} s | {eff:.2f} | 1.00 |",
                       f"| Dask, running cluster (2 workers x 1 thread) | {dw:.2f} s | | | {dw / lw:.2f} |", "",
                       f"- The fixed cost of a command (a one-run study, `simulate --run a-00`, best of 3): {one:.2f} s.",
+                      f"- Were that cost paid before the runs and nothing else beside them, this sweep's efficiency "
+                      f"could reach {lc / (cores * (one + lc / cores)):.2f} at most "
+                      "(sum of compute_s / (cores x (fixed cost + sum of compute_s / cores))).",
                       f"- The same sweep over 16 k3 values (2400 runs) on the local pool: {w2400:.2f} s wall, "
                       f"{c2400:.2f} s compute, efficiency {eff2400:.2f}.", ""]
             if not a.skip_big:
@@ -189,7 +192,10 @@ def main() -> None:
               "- 2026-12-15 08:53, the full run before this one: "
               "`--help` 0.158 s, the 600-run sweep 4.86 s on the local pool (efficiency 0.69) and 5.95 s on "
               "Dask (1.23x), a one-run study 0.93 s, the 2400-run sweep's efficiency 0.81. On 2026-12-17 11:04 the VM "
-              "ran everything about 3-4x slower (`python -c pass` 0.03 s, `--help` 0.46-0.53 s by hand right after).", ""]
+              "ran everything about 3-4x slower (`python -c pass` 0.03 s, `--help` 0.46-0.53 s by hand right after).",
+              "- 2026-12-17 11:04 (`--skip-big`, that slow VM): `--help` 0.659 s, the 600-run sweep 18.95 s on the local "
+              "pool (efficiency 0.61) and 19.85 s on Dask (1.05x), a one-run study 3.81 s, the 2400-run sweep's "
+              "efficiency 0.77.", ""]
     (HERE / "scale.md").write_text("\n".join(lines) + "\n")
     print(f"written {HERE / 'scale.md'}")
 
