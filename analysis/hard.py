@@ -149,7 +149,9 @@ growth = []
 for p in policies:
     g = by_n[by_n["policy"] == p].sort_values("n_parts")
     if len(g) >= 2 and g["compute_s_mean"].iloc[0] > 0:
-        growth.append(f"{p}: compute per run grows {g['compute_s_mean'].iloc[-1] / g['compute_s_mean'].iloc[0]:.1f}x "
+        ratio = g["compute_s_mean"].iloc[-1] / g["compute_s_mean"].iloc[0]
+        trend = f"grows {ratio:.1f}x" if ratio >= 1 else f"falls to {ratio:.1f}x"
+        growth.append(f"{p}: compute per run {trend} "
                       f"from N = {g['n_parts'].iloc[0]} to {g['n_parts'].iloc[-1]} "
                       f"({g['compute_s_mean'].iloc[0]:.3f} s to {g['compute_s_mean'].iloc[-1]:.3f} s).")
 for line in growth:
