@@ -317,6 +317,42 @@ def test_the_search_fills_a_dense_cluster_taking_placed_parts_off_again():
     assert taken_off and returns
 
 
+def test_the_search_takes_back_a_placement_that_walls_a_part_off(monkeypatch):
+    """Issue 10: this fill-0.20 compact instance ends, again and again, where every part left
+    would wall another off among the placed parts. Taking back the placement that made it so
+    (``_walling_step``: the latest placed part p without which the wall is gone, deferred until
+    the walled part is placed) assembles it; backtracking over parkings alone did not in the
+    same work. Each deferral names a wall that p really closes, and the plan is safe."""
+    from pipeline.baseline.planner import _Planner
+
+    spec = {r.run_id: r for r in load_study("hard").runs}["n08-d0.35-f0.200-compact-06"]
+    p = spec.problem
+    seen: list[tuple[bool, bool]] = []
+    walling = _Planner._walling_step
+
+    def checked(self, P):
+        got = walling(self, P)
+        if got is not None:
+            _, k, i = got
+            keep, self.grid = self.grid, self.grids[-1]
+            placed = self._placed(P)
+            walls = [q for q in self.remaining(P) if q != i and self._open_among(placed, i, P[i])
+                     and not self._open_among(placed | (np.arange(self.n) == q), i, P[i])]
+            opened = [q for q in walls
+                      if self._open_among((placed | (np.arange(self.n) == q)) & (np.arange(self.n) != k), i, P[i])]
+            self.grid = keep
+            seen.append((bool(walls), bool(opened)))
+        return got
+
+    monkeypatch.setattr(_Planner, "_walling_step", checked)
+    res = plan(p, spec.params)
+    assert res.success, res.failure
+    assert seen and all(w and o for w, o in seen)
+    check_plan(p, res, spec.params)
+    monkeypatch.setattr(_Planner, "_walling_step", lambda self, P: None)
+    assert not plan(p, spec.params).success
+
+
 def test_towing_graph_changes_grasp_where_no_single_grasp_fits():
     """Issue 10: at the start of this fill-0.20 instance no single grasp tows part 0 to its goal;
     the towing graph does, in several tows with a change of grasp between them, and the plan

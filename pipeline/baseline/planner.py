@@ -212,6 +212,7 @@ class _Planner:
         self.relaxed = False  # the search's looser rules (see _search)
         self.step_stop: int | None = None  # the search's work limit for the current step (evaluations)
         self.bans: list[tuple[int, np.ndarray]] = []  # (part, spot) parkings the search refuses
+        self.defer: set[tuple[int, int]] = set()  # (p, i): the search places p only once i is placed
         self.history: list[tuple[np.ndarray, np.ndarray, np.ndarray, int, list[Move]]] = []  # see _attempt
         self.rng: np.random.Generator | None = None  # set by the search: perturbs the order (see _search)
         self.peels: dict[bytes, bool] = {}  # placed parts -> whether the rest can still be peeled
@@ -1299,9 +1300,11 @@ class _Planner:
 
         The greedy plan is first continued from where it stuck with looser rules (a part may
         be parked more often, relocations may also park a part on a goal still to be filled
-        and move it less far). Then backtracking over the parkings: take back the last step
-        that parked a part still left (the usual dead end: a part parked where it walls
-        itself or another in), ban that spot for that part, and go on greedily from the state
+        and move it less far). Then backtracking (``_take_back``), to the later of two steps:
+        the last one that parked a part still left (a part parked where it walls itself or
+        another in), whose spot is then banned for that part; or the last placement without
+        which the parts left could be placed without walling each other off (``_walling_step``),
+        that part then deferred until the walled one is placed. Greedily on from the state
         before it. When every parking is banned, start again from the start in another
         dependency order (edge weights and keys scaled at random, a fixed seed per restart).
         Each step of the search may settle at most SEARCH_STEP_WORK grids' worth of nodes (a
@@ -1323,11 +1326,11 @@ class _Planner:
                 if end.reason == Reason.STEP_BUDGET:
                     return None, f"no plan in the {self.spent or 'time'} left ({tries} tries)"
                 tries += 1
-                t = self._backtrack_point(self.remaining(P))
+                t = self._take_back(P)
                 if t is None:  # every parking tried: start again, in another order
                     seed += 1
                     self.rng = np.random.default_rng(seed)
-                    self.bans, self.history = [], []
+                    self.bans, self.history, self.defer = [], [], set()
                     self.buffered = np.zeros(self.n, dtype=int)
                     P = np.array(self.pb.starts, dtype=np.float64)
                     r = np.array(self.pb.robot_start, dtype=np.float64)
@@ -1341,6 +1344,7 @@ class _Planner:
             self.buffer_cap = BUFFERS_PER_PART
             self.relaxed = False
             self.bans = []
+            self.defer = set()
             self.rng = None
         return None, f"no plan ({tries} tries)"
 
@@ -1355,7 +1359,60 @@ class _Planner:
             return False
         return sum(np.array_equal(self._placed(P), self._placed(h[0])) for h in self.history) >= CYCLE_REPEATS
 
-    def _backtrack_point(self, left: list[int]) -> int | None:
+    def _walling_step(self, P: np.ndarray) -> tuple[int, int, int] | None:
+        """The step of the plan so far to take back when the plan ends walled: some part q left
+        cannot be placed without walling another part i left off its goal among the placed parts
+        (``_walls_in``'s refusal that always holds), and that would not be so were some placed part
+        p off its goal. Takes back the latest such p's placement and defers p until i is placed,
+        from now on: (that step, p, i). None when there is no such p, or every one is deferred already."""
+        rem = self.remaining(P)
+        if len(rem) < 2:
+            return None
+        placed = self._placed(P)
+        last: dict[int, int] = {}  # placed part -> the latest step that placed it
+        for t, h in enumerate(self.history):
+            for mv in h[4]:
+                if not mv.buffer and np.array_equal(mv.tow[-1], self.G[mv.part]):
+                    last[mv.part] = t
+        keep = self.grid
+        self.grid = self.grids[-1]
+        try:
+            best: tuple[int, int, int] | None = None  # (step, p, i)
+            for q in rem:
+                with_q = placed.copy()
+                with_q[q] = True
+                for i in rem:
+                    if i == q or not self._open_among(placed, i, P[i]) or self._open_among(with_q, i, P[i]):
+                        continue
+                    for p in sorted(np.flatnonzero(placed).tolist(), key=lambda k: -last.get(k, -1)):
+                        step = last.get(p)
+                        if step is None or (p, i) in self.defer or (best is not None and step <= best[0]):
+                            continue
+                        without_q = with_q.copy()
+                        without_q[p] = False
+                        if self._open_among(without_q, i, P[i]):
+                            best = (step, p, i)
+                            break
+        finally:
+            self.grid = keep
+        return best
+
+    def _take_back(self, P: np.ndarray) -> int | None:
+        """The later of the two steps to take back (``_walling_step``, ``_backtrack_point``), its
+        ban or deferral recorded; None when neither has one."""
+        walling = self._walling_step(P)
+        parking = self._backtrack_point(self.remaining(P))
+        if walling is not None and (parking is None or walling[0] > parking[0]):
+            t, p, i = walling
+            self.defer.add((p, i))
+            return t
+        if parking is None:
+            return None
+        t, part, spot = parking
+        self.bans.append((part, spot))
+        return t
+
+    def _backtrack_point(self, left: list[int]) -> tuple[int, int, np.ndarray] | None:
         """The step of the plan so far to take back: the last one that parked a part still
         left (else any part) on a spot not yet banned; that (part, spot) is banned from now
         on. None when every parking is banned."""
@@ -1365,8 +1422,7 @@ class _Planner:
                     if mv.buffer and mv.part in pool:
                         spot = mv.tow[-1]
                         if all(i != mv.part or np.linalg.norm(sp - spot) >= 2 * self.R[i] for i, sp in self.bans):
-                            self.bans.append((mv.part, spot.copy()))
-                            return t
+                            return t, mv.part, spot.copy()
         return None
 
     def _attempt(self, P: np.ndarray, r: np.ndarray,
@@ -1388,6 +1444,9 @@ class _Planner:
                         (P, r, self.buffered)
                 self._tick()
                 order = self.order(P, r, rem)
+                if self.defer:
+                    waiting = set(rem)
+                    order = [m for m in order if not any(p == m and i in waiting for p, i in self.defer)]
                 step = None
                 if self.relaxed:
                     self.step_stop = self.evaluations + SEARCH_STEP_WORK * self.grids[-1].n
