@@ -117,3 +117,20 @@ def test_the_paper_goal_scales_known_in_advance_are_brentqs_own(monkeypatch):
     monkeypatch.setattr(paper, "_scale_key", lambda *a: hits.append(orig(*a) in paper.KNOWN_SCALES) or orig(*a))
     load_study("paper")
     assert hits and all(hits), "a paper goal misses KNOWN_SCALES: refresh it (see its comment)"
+
+
+def test_a_bad_grid_value_is_named_by_the_option_or_file_it_came_from(tmp_path):
+    from pipeline.errors import InputError
+    from pipeline.model.sweep import load_sweep, parse_grid_option
+
+    with pytest.raises(InputError, match=r"^--grid k3: expected a float, got 'a'$"):
+        parse_grid_option("k3=16,a")
+    with pytest.raises(InputError, match=r"^--grid kk: unknown parameter"):
+        parse_grid_option("kk=1")
+    f = tmp_path / "bad.yaml"
+    f.write_text("study: paper\ngrid:\n  k3: [16, x]\n")
+    with pytest.raises(InputError, match=r"^bad.yaml: grid k3: expected a float, got 'x'$"):
+        load_sweep(f)
+    f.write_text("study: paper\ngrid:\n  k3: [16]\nset:\n  k1: y\n")
+    with pytest.raises(InputError, match=r"^bad.yaml: set k1: expected a float"):
+        load_sweep(f)

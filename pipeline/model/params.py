@@ -190,14 +190,15 @@ class Params:
 _FIELD_NAMES = tuple(f.name for f in fields(Params))
 
 
-def parse_override(text: str) -> tuple[str, Any]:
-    """Parse ``KEY=VALUE`` from the command line into a typed parameter change."""
+def parse_override(text: str, option: str = "--set") -> tuple[str, Any]:
+    """Parse ``KEY=VALUE`` from the command line into a typed parameter change; errors name
+    ``option``, the command-line option the text came from."""
     if "=" not in text:
-        raise InputError(f"--set {text!r}: expected KEY=VALUE, e.g. k3=32")
+        raise InputError(f"{option} {text!r}: expected KEY=VALUE, e.g. k3=32")
     key, raw = (s.strip() for s in text.split("=", 1))
     types = {f.name: f.type for f in fields(Params)}
     if key not in types:
-        raise InputError(f"--set {key}: unknown parameter (known: {', '.join(sorted(types))})")
+        raise InputError(f"{option} {key}: unknown parameter (known: {', '.join(sorted(types))})")
     kind = types[key]
     try:
         if kind == "float":
@@ -210,4 +211,4 @@ def parse_override(text: str) -> tuple[str, Any]:
             return key, raw.lower() in ("true", "1", "yes")
         return key, raw
     except ValueError:
-        raise InputError(f"--set {key}: expected a {kind}, got {raw!r}") from None
+        raise InputError(f"{option} {key}: expected a {kind}, got {raw!r}") from None

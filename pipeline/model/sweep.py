@@ -33,7 +33,7 @@ def parse_grid_option(text: str) -> tuple[str, list[Any]]:
     if "=" not in text:
         raise InputError(f"--grid {text!r}: expected KEY=V1,V2,..., e.g. k3=16,24,32")
     key, raw = text.split("=", 1)
-    values = [parse_override(f"{key.strip()}={v.strip()}")[1] for v in raw.split(",") if v.strip()]
+    values = [parse_override(f"{key.strip()}={v.strip()}", "--grid")[1] for v in raw.split(",") if v.strip()]
     if not values:
         raise InputError(f"--grid {key}: no values")
     return key.strip(), values
@@ -104,11 +104,11 @@ def load_sweep(path: Path) -> Study:
     for k, vals in grid.items():
         if not isinstance(vals, list) or not vals:
             raise InputError(f"grid.{k}: expected a non-empty list")
-        typed[k] = [parse_override(f"{k}={v}")[1] for v in vals]
+        typed[k] = [parse_override(f"{k}={v}", f"{path.name}: grid")[1] for v in vals]
     fixed = data.get("set") or {}
     if not isinstance(fixed, dict):
         raise InputError("set: expected a mapping parameter -> value")
-    overrides = dict(parse_override(f"{k}={v}") for k, v in fixed.items())
+    overrides = dict(parse_override(f"{k}={v}", f"{path.name}: set") for k, v in fixed.items())
     seeds = data.get("seeds")
     if seeds is not None and (isinstance(seeds, bool) or not isinstance(seeds, int)):
         raise InputError(f"seeds: expected an integer, got {seeds!r}")
