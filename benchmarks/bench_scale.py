@@ -8,7 +8,8 @@ idle cores). Every figure is a whole `disk-assembly` process, as a user runs it:
    on the local pool: wall time, the runs' own compute time (``timings.parquet``: each run's
    ``simulate()`` call) and the efficiency sum(compute_s) / (wall x cores).
 3. The same sweep through Dask on a cluster started beforehand (a scheduler and two one-thread
-   workers on 127.0.0.1): wall time and its ratio to the local pool's.
+   workers on 127.0.0.1): wall time and its ratio to the local pool's. Three rounds of a local
+   run then a Dask run (best of each), the cluster stopped while the local pool runs.
 4. A large sweep (the paper study over k1 x k3 x policy, 10 500 runs, states off) on that
    cluster: wall, runs/s, the client's peak memory; killed after about 40 % and resumed (runs
    kept, none run twice); its tables compared with the same sweep on the local pool.
@@ -29,6 +30,8 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+
+import psutil
 
 from pipeline.run.checkpoints import checkpointed
 
@@ -69,6 +72,12 @@ def start_cluster(tmp: Path) -> tuple[str, list[subprocess.Popen]]:
     return address, procs
 
 
+def freeze(procs: list, stop: bool) -> None:
+    """Stop (SIGSTOP) or continue (SIGCONT) the cluster's processes."""
+    for p in procs:
+        p.send_signal(signal.SIGSTOP if stop else signal.SIGCONT)
+
+
 def peak_rss_mb(args: list[str], kill_after: float | None = None) -> tuple[float, float, int]:
     """(wall s, the process's peak RSS in MB, exit status) of one CLI process."""
     t0 = time.perf_counter()
@@ -97,34 +106,51 @@ def main() -> None:
     lines += [f"- `disk-assembly --help`: {help_s:.3f} s (best of 5; target <= 0.5 s).", ""]
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)
-        wall([*SWEEP_600, "--out", str(tmp / "warm")])  # numba cache warm, files cached
-        local = []
-        for k in range(3):
-            out = tmp / f"local{k}"
-            w = wall([*SWEEP_600, "--out", str(out)])
-            local.append((w, compute_sum(out)))
-        lw, lc = min(local)
-        eff = lc / (lw * cores)
-        print(f"600-run sweep, local pool: {lw:.2f} s wall, {lc:.2f} s compute, efficiency {eff:.2f}")
-        one = min(wall(["simulate", "--study", "paper", "--run", "a-00", "--no-states", "--no-record", "-q",
-                        "--out", str(tmp / f"one{k}")]) for k in range(3))
-        print(f"a one-run study: {one:.2f} s (the fixed cost of a command)")
-        k3_16 = "k3=" + ",".join(str(v) for v in range(16, 64, 3))  # 16 values: 2400 runs
-        out = tmp / "local2400"
-        w2400 = wall([*SWEEP_600[:3], "--grid", k3_16, *SWEEP_600[5:], "--out", str(out)])
-        c2400 = compute_sum(out)
-        eff2400 = c2400 / (w2400 * cores)
-        print(f"2400-run sweep, local pool: {w2400:.2f} s wall, {c2400:.2f} s compute, efficiency {eff2400:.2f}")
         address, procs = start_cluster(tmp)
+        cluster = [q for p in procs for q in (psutil.Process(p.pid), *psutil.Process(p.pid).children(recursive=True))]
+        on_dask = ["--executor", "dask", "--scheduler", address]
         try:
-            wall([*SWEEP_600, "--out", str(tmp / "dwarm"), "--executor", "dask", "--scheduler", address])
-            dw = min(wall([*SWEEP_600, "--out", str(tmp / f"dask{k}"), "--executor", "dask", "--scheduler", address])
-                     for k in range(3))
-            print(f"600-run sweep, dask: {dw:.2f} s wall ({dw / lw:.2f} x local)")
+            wall([*SWEEP_600, "--out", str(tmp / "dwarm"), *on_dask])  # the workers load the kernels
+            freeze(cluster, True)
+            wall([*SWEEP_600, "--out", str(tmp / "warm")])  # numba cache warm, files cached
+            # rounds of local then Dask, so that a drift of the machine's speed hits both alike;
+            # the cluster is stopped (SIGSTOP) while the local pool runs, so its idle loops take no CPU
+            local, dask = [], []
+            for k in range(3):
+                out = tmp / f"local{k}"
+                w = wall([*SWEEP_600, "--out", str(out)])
+                local.append((w, compute_sum(out)))
+                freeze(cluster, False)
+                dask.append(wall([*SWEEP_600, "--out", str(tmp / f"dask{k}"), *on_dask]))
+                freeze(cluster, True)
+            lw, lc = min(local)
+            eff = lc / (lw * cores)
+            dw = min(dask)
+            rounds = [f"{dk / lk:.2f}" for (lk, _), dk in zip(local, dask)]
+            print(f"600-run sweep, local pool: {lw:.2f} s wall, {lc:.2f} s compute, efficiency {eff:.2f}")
+            print(f"600-run sweep, dask: {dw:.2f} s wall ({dw / lw:.2f} x local; round by round {', '.join(rounds)})")
+            one = min(wall(["simulate", "--study", "paper", "--run", "a-00", "--no-states", "--no-record", "-q",
+                            "--out", str(tmp / f"one{k}")]) for k in range(3))
+            print(f"a one-run study: {one:.2f} s (the fixed cost of a command)")
+            k3_16 = "k3=" + ",".join(str(v) for v in range(16, 64, 3))  # 16 values: 2400 runs
+            out = tmp / "local2400"
+            w2400 = wall([*SWEEP_600[:3], "--grid", k3_16, *SWEEP_600[5:], "--out", str(out)])
+            c2400 = compute_sum(out)
+            eff2400 = c2400 / (w2400 * cores)
+            print(f"2400-run sweep, local pool: {w2400:.2f} s wall, {c2400:.2f} s compute, efficiency {eff2400:.2f}")
+        except BaseException:
+            freeze(cluster, False)
+            for p in procs[::-1]:
+                p.kill()
+            raise
+        freeze(cluster, False)
+        try:
             lines += ["## The 600-run sweep (paper x k3 = 16, 24, 32, 48; states and recordings off)", "",
                       "| executor | wall (best of 3) | sum of compute_s | efficiency | vs local |", "|---|---|---|---|---|",
                       f"| local pool ({cores} processes) | {lw:.2f} s | {lc:.2f} s | {eff:.2f} | 1.00 |",
                       f"| Dask, running cluster (2 workers x 1 thread) | {dw:.2f} s | | | {dw / lw:.2f} |", "",
+                      f"- Three rounds, each the local pool then Dask (the cluster stopped while the local pool runs); "
+                      f"Dask against the local pool round by round: {', '.join(rounds)}.",
                       f"- The fixed cost of a command (a one-run study, `simulate --run a-00`, best of 3): {one:.2f} s.",
                       f"- Were that cost paid before the runs and nothing else beside them, this sweep's efficiency "
                       f"could reach {lc / (cores * (one + lc / cores)):.2f} at most "
@@ -133,7 +159,6 @@ def main() -> None:
                       f"{c2400:.2f} s compute, efficiency {eff2400:.2f}.", ""]
             if not a.skip_big:
                 big = tmp / "big"
-                on_dask = ["--executor", "dask", "--scheduler", address]
                 args = [*SWEEP_BIG, "--out", str(big), *on_dask]
                 full_w, full_mb, rc = peak_rss_mb([*SWEEP_BIG, "--out", str(tmp / "big-full"), *on_dask])
                 assert rc == 0, f"the sweep failed (exit {rc}): see {tempfile.gettempdir()}/bench_scale.stderr"
@@ -195,7 +220,14 @@ def main() -> None:
               "ran everything about 3-4x slower (`python -c pass` 0.03 s, `--help` 0.46-0.53 s by hand right after).",
               "- 2026-12-17 11:04 (`--skip-big`, that slow VM): `--help` 0.659 s, the 600-run sweep 18.95 s on the local "
               "pool (efficiency 0.61) and 19.85 s on Dask (1.05x), a one-run study 3.81 s, the 2400-run sweep's "
-              "efficiency 0.77.", ""]
+              "efficiency 0.77.",
+              "- 2026-12-18 17:05 (`--skip-big`; the local runs then the Dask runs, not yet in rounds): efficiency 0.65, "
+              "Dask 1.16x.",
+              "- 2026-12-18 19:56-20:05, in rounds: the code before the two Dask changes below, Dask 1.15x (rounds 1.18, "
+              "1.13, 1.15); with a worker no longer making a scratch directory for a run that writes no file (it cost "
+              "0.2 ms a run, 2.5 % of a worker's samples under py-spy), 1.12x (1.06, 1.14, 1.13); with a batch also "
+              "sending its outcomes every 0.5 s instead of 0.25 s (half the messages through the scheduler), 1.11x "
+              "(1.07, 1.07, 1.12) and 1.07x (1.07, 1.08, 1.07).", ""]
     (HERE / "scale.md").write_text("\n".join(lines) + "\n")
     print(f"written {HERE / 'scale.md'}")
 

@@ -166,6 +166,13 @@ def test_two_hosts_each_with_its_own_scratch_and_no_view_of_the_output(tmp_path)
         for k in a:
             assert a[k] == b[k], k
         assert len(list((out / "recordings").glob("*.rrd"))) == 8  # written by the client from the workers' bytes
+        # no per-run files at all: the workers skip the scratch directory, the tables are the same
+        bare = client_side / "bare"
+        remote = cli([*SMALL[:-2], "-q", "--out", str(bare), "--executor", "dask", "--scheduler", address])
+        assert remote.returncode == 0, remote.stderr
+        assert not (bare / "states").exists() and not (bare / "recordings").exists()
+        for name in ("runs.parquet", "bodies.parquet", "events.parquet"):
+            assert (bare / name).read_bytes() == (client_side / "local" / name).read_bytes(), name
     finally:
         with contextlib.suppress(StopIteration):
             next(gen)

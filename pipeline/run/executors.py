@@ -173,7 +173,7 @@ class BatchSizer:
         return max(1, min(round(self.target_s / mean), share))
 
 
-REPORT_EVERY_S = 0.25  # a Dask batch sends its finished runs' outcomes at most this often
+REPORT_EVERY_S = 0.5  # a Dask batch sends its finished runs' outcomes at most this often (see benchmarks/scale.md)
 
 
 def _dask_batch(fn: Callable[[Any], Any], batch: list[tuple[int, Any]], queue_name: str, done_name: str) -> int:

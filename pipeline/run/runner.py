@@ -101,7 +101,7 @@ def execute_run(task: tuple[RunSpec, Outputs]) -> dict[str, Any]:
     under ``"files"`` (relative path -> content), for the client to write.
     """
     spec, out = task
-    if not out.shared:
+    if not out.shared and (out.states or out.record):  # no files, no scratch (~0.1 ms a run on Dask)
         with tempfile.TemporaryDirectory(prefix="disk-assembly-") as scratch:
             rec = execute_run((spec, dataclasses.replace(out, directory=Path(scratch), shared=True)))
             rec["files"] = {str(p.relative_to(scratch)): p.read_bytes()
