@@ -41,7 +41,8 @@ ends it made itself: a part parked where it walls itself or another part in, or 
 closes a pocket too early. So when it gets stuck, or spends its moves, with CPU time left, a
 search runs on that time (``_Planner._search``): the greedy plan continued with looser rules
 (a part parked more often, parked on a goal still to be filled), then backtracking over the
-parkings (the last parking of a part still left taken back and its spot banned), then restarts
+parkings (the last parking of a part still left taken back and its spot banned) and over the
+placements that wall a part off (taken back, that part deferred), the later first, then restarts
 in perturbed dependency orders. The search may also tow a part with changes of grasp on the
 way (``_towing_graph_move``: a grid layer per grasp, linked where the robot can walk round the
 part), for bends no single grasp gets round. It is deterministic, and gives up a step after a fixed amount
