@@ -1328,7 +1328,7 @@ class _Planner:
                     return None, f"no plan in the {self.spent or 'time'} left ({tries} tries)"
                 tries += 1
                 t = self._take_back(P)
-                if t is None:  # every parking tried: start again, in another order
+                if t is None:  # nothing left to take back: start again, in another order
                     seed += 1
                     self.rng = np.random.default_rng(seed)
                     self.bans, self.history, self.defer = [], [], set()
@@ -1364,8 +1364,9 @@ class _Planner:
         """The step of the plan so far to take back when the plan ends walled: some part q left
         cannot be placed without walling another part i left off its goal among the placed parts
         (``_walls_in``'s refusal that always holds), and that would not be so were some placed part
-        p off its goal. Takes back the latest such p's placement and defers p until i is placed,
-        from now on: (that step, p, i). None when there is no such p, or every one is deferred already."""
+        p off its goal: (the step that last placed the latest such p, p, i), for ``_take_back`` to
+        take back and defer p until i is placed. None when there is no such p, or every such
+        (p, i) is deferred already."""
         rem = self.remaining(P)
         if len(rem) < 2:
             return None
@@ -1414,9 +1415,9 @@ class _Planner:
         return t
 
     def _backtrack_point(self, left: list[int]) -> tuple[int, int, np.ndarray] | None:
-        """The step of the plan so far to take back: the last one that parked a part still
-        left (else any part) on a spot not yet banned; that (part, spot) is banned from now
-        on. None when every parking is banned."""
+        """The parking to take back: (the last step that parked a part still left, else any
+        part, on a spot not yet banned for it; that part; that spot), for ``_take_back`` to ban.
+        None when every parking is banned."""
         for pool in (set(left), set(range(self.n))):
             for t in range(len(self.history) - 1, -1, -1):
                 for mv in self.history[t][4]:
