@@ -226,6 +226,8 @@ class _Planner:
         self.unbanned: dict[tuple[int, int], tuple[list, int, np.ndarray]] = {}  # see _unbanned
         self.spots: dict[tuple[int, int, int, bytes], list[np.ndarray]] = {}  # see _spot_masks
         self.opens: dict[tuple[int, int, bytes], np.ndarray] = {}  # see _open_spots
+        self.rings: dict[tuple[int, bytes, float], np.ndarray] = {}  # see _ring
+        self.cuts: dict[tuple[int, bytes, bytes], tuple[np.ndarray, np.ndarray, int]] = {}  # see _shut_in
 
     # ------------------------------------------------------------------ helpers
 
@@ -297,7 +299,7 @@ class _Planner:
         return [(float(t), o, int(nd)) for t, o, nd in zip(travel, offs, node) if math.isfinite(t)]
 
     def plan_move(self, P: np.ndarray, m: int, f: _Field, dest: np.ndarray | None = None,
-                  guard: Callable[[], bool] | None = None) -> Move | None:
+                  guard: Callable[[], bool] | None = None, loose: int | None = None) -> Move | None:
         """The shortest move of part m to ``dest`` (its goal) over the contact angles, or None.
 
         Branch and bound over the contact directions: each is bounded below by its travel
@@ -318,6 +320,9 @@ class _Planner:
         if straight > 0:
             units = np.vstack([-d / straight, d / straight, units])  # pushing from behind, pulling ahead
         cands = self._contacts(P, m, f, units, dest)
+        if cands:
+            shut = self._shut_in(P, m, dest, np.array([o for _, o, _ in cands]), f, loose)
+            cands = [c for c, s in zip(cands, shut) if not s]
         if not cands or (guard is not None and not guard()):
             return None
         # walling a part in does not depend on the grasp: if this move does, every grasp's does,
@@ -411,8 +416,7 @@ class _Planner:
     def _reachable(self, f: _Field, i: int) -> bool:
         """Whether the robot's field reaches the grid ring around part i (cheap, approximate)."""
         if i not in f.reach:
-            idx = self.grid.near(f.P[i], self.robot_radius + self.R[i] + 2 * self.grid.res)
-            f.reach[i] = bool(np.isfinite(f.search.dist[idx]).any())
+            f.reach[i] = bool(np.isfinite(f.search.dist[self._ring(f.P[i], self.R[i])]).any())
         return f.reach[i]
 
     def _escape(self, P: np.ndarray, m: int, dest: np.ndarray, o: np.ndarray, f: _Field,
@@ -431,6 +435,63 @@ class _Planner:
         if not all(self._reachable(f2, i) for i in need):
             return None
         return None if walls and self._walls_in(P, m, dest) else f2
+
+    def _shut_in(self, P: np.ndarray, m: int, dest: np.ndarray, offs: np.ndarray, f: _Field,
+                 loose: int | None) -> np.ndarray:
+        """For each grasp offset, whether ``_escape`` must refuse the move: the robot, left at
+        ``dest`` + offset, is cut off from some part it reaches now, even with part ``loose``
+        taken away (a relaxation: fewer obstacles only join regions, and the robot's sources
+        here are all free nodes near it, in sight or not; so a cut here is a cut there).
+
+        Cheap where ``_escape`` is dear: a labelling of the robot's free grid against a search
+        of it, and one labelling serves every grasp and, with ``loose`` the part a buffer move
+        parked, every spot tried for it (the greedy's unblock trials: most placements tried
+        after a buffer move were refused because the filled cluster cuts the workspace in two,
+        and each refusal cost a search of the robot's whole field). Refusing here what
+        ``_escape`` would refuse leaves the plans as they were, and only saves work."""
+        P2 = P.copy()
+        P2[m] = dest
+        need = [i for i in self.remaining(P2) if i != m and self._reachable(f, i)]
+        if not need:
+            return np.zeros(len(offs), dtype=bool)
+        keep = np.ones(self.n, dtype=bool)
+        if loose is not None and loose != m:
+            keep[loose] = False
+        C, RC = P2[keep], self.R[keep]
+        key = (id(self.grid), C.tobytes(), RC.tobytes())
+        hit = self.cuts.get(key)
+        if hit is None:
+            if len(self.cuts) > 64:
+                self.cuts.clear()
+            free = self.grid.free(self.robot, C, RC, self.eps)
+            lab = self.grid.components(free)
+            hit = self.cuts[key] = (free, lab, int(lab.max()) + 1)
+        free, lab, n_lab = hit
+        rings = [self._ring(P2[i], self.R[i]) for i in need]
+        # in_ring[i, l]: part need[i]'s ring meets component l (0: blocked nodes, never the robot's)
+        in_ring = np.zeros((len(need), n_lab), dtype=bool)
+        in_ring[np.repeat(np.arange(len(need)), [len(x) for x in rings]), lab[np.concatenate(rings)]] = True
+        in_ring[:, 0] = False
+        # the robot's grid sources, loosened: every free node near it, in sight or not
+        reach = 3.0 * self.grid.res
+        near = self.grid.near(dest, float(np.sqrt((offs**2).sum(axis=1).max())) + reach)
+        near = near[free[near]]
+        d = ((self.grid.nodes[near][None] - (dest + offs)[:, None]) ** 2).sum(axis=2) <= reach**2
+        mine = np.zeros((len(offs), n_lab), dtype=bool)
+        a, b = np.nonzero(d)
+        mine[a, lab[near[b]]] = True
+        work.charge(work.CUT_TEST)
+        return ~(in_ring.astype(np.int32) @ mine.T.astype(np.int32) > 0).all(axis=0)
+
+    def _ring(self, p: np.ndarray, radius: float) -> np.ndarray:
+        """``_reachable``'s grid ring around a part of ``radius`` at ``p`` (cached per grid)."""
+        key = (id(self.grid), p.tobytes(), float(radius))
+        hit = self.rings.get(key)
+        if hit is None:
+            if len(self.rings) > 20_000:
+                self.rings.clear()
+            hit = self.rings[key] = self.grid.near(p, self.robot_radius + radius + 2 * self.grid.res)
+        return hit
 
     def _walls_in(self, P: np.ndarray, m: int, dest: np.ndarray) -> bool:
         """Whether moving part m to ``dest`` walls a part still to be placed off its goal (its
@@ -758,7 +819,7 @@ class _Planner:
                 P2 = P.copy()
                 P2[k] = bm.tow[-1]
                 f2 = self.robot_field(P2, bm.tow[-1] + bm.offset)
-                mv = self.plan_move(P2, j, f2, guard=functools.partial(self._peel_ok, P2, j))
+                mv = self.plan_move(P2, j, f2, guard=functools.partial(self._peel_ok, P2, j), loose=k)
                 if mv is not None:
                     return [bm, mv]
                 if depth > 1:

@@ -35,6 +35,7 @@ CLEAR = 84.5  # a Body.clear call (a batch of swept segments)
 GAPS = 137.5  # a Body.gaps call
 CONTACT_FREEDOM = 430.0  # a contact-freedom test of the placement peel
 SPOT_POINT = 0.288  # a point of the open-spot gaps
+CUT_TEST = 450.0  # the Python of the planner's cut test (``_Planner._shut_in``), beyond the operations above
 TICK = 10.0  # a turn of the planner's loops (``_Planner._tick``)
 
 
