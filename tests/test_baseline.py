@@ -353,6 +353,30 @@ def test_the_search_takes_back_a_placement_that_walls_a_part_off(monkeypatch):
     assert not plan(p, spec.params).success
 
 
+def test_the_cut_test_refuses_only_grasps_the_escape_test_refuses(monkeypatch):
+    """Issue 10: ``_shut_in`` refuses a grasp before any tow is searched when the robot, left
+    there, would be cut off from a part it reaches now even with the parked part taken away. It
+    is a relaxation of ``_escape`` (which searches the robot's whole field), so it may refuse only
+    what ``_escape`` refuses; on this cluttered instance it refuses hundreds of grasps."""
+    from pipeline.baseline.planner import _Planner
+
+    spec = {r.run_id: r for r in load_study("hard").runs}["n08-f0.200-scattered-05"]
+    shut_in = _Planner._shut_in
+    refused, wrong = [0], []
+
+    def checked(self, P, m, dest, offs, f, loose):
+        out = shut_in(self, P, m, dest, offs, f, loose)
+        for a in np.flatnonzero(out):
+            refused[0] += 1
+            if self._escape(P, m, dest, offs[a], f, walls=False) is not None:
+                wrong.append((m, loose, offs[a]))
+        return out
+
+    monkeypatch.setattr(_Planner, "_shut_in", checked)
+    plan(spec.problem, spec.params, time_limit_s=1000.0, work_s=1.5)
+    assert refused[0] > 100 and not wrong
+
+
 def test_towing_graph_changes_grasp_where_no_single_grasp_fits():
     """Issue 10: at the start of this fill-0.20 instance no single grasp tows part 0 to its goal;
     the towing graph does, in several tows with a change of grasp between them, and the plan
@@ -440,6 +464,29 @@ def test_compiled_grid_loops_match_their_numpy_definitions(seed):
     for part in range(3):
         for C_, RC_ in ((C, RC), (C[:0], RC[:0])):  # among the disks, and among the walls only
             assert np.array_equal(pl._disk_gaps(g.nodes, part, C_, RC_), pl._disk_gaps_numpy(g.nodes, part, C_, RC_))
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_compiled_labelling_matches_scipy(seed):
+    """``kernels.label8`` gives ``scipy.ndimage.label``'s labels and count bit for bit, for one
+    grid (8-neighbours) and for a stack of layers (8-neighbours within a layer, numbered across
+    layers), on masks from nearly empty to nearly full, one-node rows and columns included: the
+    planner's connectivity tests, and with them its plans, do not depend on which one runs."""
+    from scipy.ndimage import label
+
+    from pipeline.baseline import kernels
+
+    rng = np.random.default_rng(seed)
+    in_layer = np.zeros((3, 3, 3), dtype=int)
+    in_layer[1] = 1
+    for _ in range(300):
+        ny, nx = (int(v) for v in rng.integers(1, 45, 2))
+        k = int(rng.integers(1, 4))
+        f = rng.random((k, ny, nx)) < rng.uniform(0.05, 0.97)
+        got, count = kernels.label8(f.reshape(k, ny * nx), ny, nx)
+        ref, ref_count = label(f, structure=in_layer) if k > 1 else label(f[0], structure=np.ones((3, 3), dtype=int))
+        assert count == ref_count and got.dtype == ref.dtype
+        assert np.array_equal(got.reshape(ref.shape), ref)
 
 
 @pytest.mark.parametrize("seed", range(12))

@@ -19,7 +19,6 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.ndimage import label
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
@@ -98,6 +97,7 @@ class Grid:
         self._w8 = np.ascontiguousarray(w[0])
         self.evaluations = 0
         self._memo = _Memo(MEMO_BYTES)
+        self._square_memo: dict[tuple[bytes, bytes, float], np.ndarray] = {}
 
     def free(self, body: Body, centres: np.ndarray, radii: np.ndarray, eps: float) -> np.ndarray:
         """Nodes where ``body`` keeps a gap above the sag-corrected margin to everything
@@ -122,7 +122,7 @@ class Grid:
         key = (b"l", free.tobytes())
         hit = self._memo.get(key)
         if hit is None:
-            lab = label(free.reshape(self.ny, self.nx), structure=np.ones((3, 3), dtype=int))[0].ravel()
+            lab = kernels.label8(free.reshape(1, self.n), self.ny, self.nx)[0][0]
             work.charge(work.LABEL)
             lab.flags.writeable = False
             hit = (lab,)
@@ -135,7 +135,17 @@ class Grid:
         return kernels.free_nodes(self.xs, self.ys, self.box, self.res, body.offsets, body.radii,
                                   np.asarray(centres, dtype=np.float64).reshape(-1, 2),
                                   np.asarray(radii, dtype=np.float64), margin,
-                                  _squares(body.radii, radii, margin)).ravel()
+                                  self._squares(body.radii, radii, margin)).ravel()
+
+    def _squares(self, body_radii: np.ndarray, radii: np.ndarray, margin: float) -> np.ndarray:
+        """``_squares``, cached: a run asks for the same few radius sets thousands of times."""
+        key = (body_radii.tobytes(), np.asarray(radii, dtype=np.float64).tobytes(), margin)
+        hit = self._square_memo.get(key)
+        if hit is None:
+            if len(self._square_memo) > 4096:
+                self._square_memo.clear()
+            hit = self._square_memo[key] = _squares(body_radii, radii, margin)
+        return hit
 
     def free_numpy(self, body: Body, centres: np.ndarray, radii: np.ndarray, eps: float) -> np.ndarray:
         """``free`` in NumPy: the definition the compiled loop is tested against."""

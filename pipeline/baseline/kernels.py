@@ -92,6 +92,63 @@ def _join(parent: np.ndarray, a: int, b: int) -> None:
 
 
 @njit(cache=True, nogil=True)
+def label8(free: np.ndarray, ny: int, nx: int) -> tuple[np.ndarray, int]:
+    """8-connected component labels of each (ny, nx) layer of ``free`` (K, ny * nx), 1..count
+    numbered across layers in raster order of each component's first node, 0 where not free:
+    ``scipy.ndimage.label`` of the stacked layers with 8-neighbours within a layer, bit for bit,
+    at a quarter of its cost. Runs of free nodes along rows, joined to the runs of the row
+    below that touch them (union-find, the earliest run the root)."""
+    K, n = free.shape
+    lab = np.zeros((K, n), dtype=np.int32)
+    cap = ny * ((nx + 1) // 2) + 1  # a row of nx nodes holds at most (nx + 1) // 2 runs
+    start = np.empty(cap, dtype=np.int64)
+    stop = np.empty(cap, dtype=np.int64)  # one past the run's last node
+    row = np.empty(cap, dtype=np.int64)
+    parent = np.empty(cap, dtype=np.int64)
+    name = np.empty(cap, dtype=np.int32)
+    count = 0
+    for k in range(K):
+        f = free[k]
+        runs = 0
+        below0 = below1 = 0  # the runs of the row below: below0 <= q < below1
+        for j in range(ny):
+            here = runs
+            base = j * nx
+            q = below0
+            i = 0
+            while i < nx:
+                if not f[base + i]:
+                    i += 1
+                    continue
+                a = i
+                while i < nx and f[base + i]:
+                    i += 1
+                start[runs], stop[runs], row[runs], parent[runs] = a, i, j, runs
+                # runs below touching [a - 1, i]: their span [s, e) meets it when e >= a and s <= i
+                while q < below1 and stop[q] < a:
+                    q += 1
+                t = q
+                while t < below1 and start[t] <= i:
+                    _join(parent, runs, t)
+                    t += 1
+                if t > q:
+                    q = t - 1  # the last run touched may touch the next run here too
+                runs += 1
+            below0, below1 = here, runs
+        for r in range(runs):
+            root = _root(parent, r)
+            if root == r:
+                count += 1
+                name[r] = count
+            else:
+                name[r] = name[root]
+            base = row[r] * nx
+            for v in range(base + start[r], base + stop[r]):
+                lab[k, v] = name[r]
+    return lab, count
+
+
+@njit(cache=True, nogil=True)
 def main_class(labels: np.ndarray, count: int, links: np.ndarray, near: np.ndarray, share: float) -> bool:
     """Whether a labelled node of ``near``, in some layer, lies in a class of at least ``share``
     of the largest class's nodes. ``labels`` (K, n) are the layers' 8-connected components

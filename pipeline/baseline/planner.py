@@ -120,8 +120,6 @@ PAIR_OUT_SHARE = 0.5  # a goal is out when its pair's class has this share of th
 GUARD_RESOLUTION = 1.0  # the grid of the pair peel (_pair_out): a guard, so coarser than the searches'
 
 
-_IN_LAYER = np.zeros((3, 3, 3), dtype=int)  # scipy.ndimage.label's structure: 8-neighbours in a layer only
-_IN_LAYER[1] = 1
 
 
 class _OutOfTime(Exception):
@@ -481,7 +479,8 @@ class _Planner:
         a, b = np.nonzero(d)
         mine[a, lab[near[b]]] = True
         work.charge(work.CUT_TEST)
-        return ~(in_ring.astype(np.int32) @ mine.T.astype(np.int32) > 0).all(axis=0)
+        met = in_ring.astype(np.int32) @ mine.T.astype(np.int32) > 0  # [i, a]: part i's ring in grasp a's region
+        return np.asarray(~met.all(axis=0))
 
     def _ring(self, p: np.ndarray, radius: float) -> np.ndarray:
         """``_reachable``'s grid ring around a part of ``radius`` at ``p`` (cached per grid)."""
@@ -1265,9 +1264,9 @@ class _Planner:
         layers, links, near = got
         grid = self.guard
         # one labelling of the stacked layers, 8-connected within each layer only
-        labels, count = label(np.stack(layers).reshape(len(layers), grid.ny, grid.nx), structure=_IN_LAYER)
+        labels, count = kernels.label8(np.stack(layers), grid.ny, grid.nx)
         work.charge(work.PAIR_LABEL)
-        return kernels.main_class(labels.reshape(len(layers), grid.n), count, np.stack(links), near, PAIR_OUT_SHARE)
+        return kernels.main_class(labels, count, np.stack(links), near, PAIR_OUT_SHARE)
 
     def _pair_classes_numpy(self, i: int, present: np.ndarray) -> bool:
         """``_pair_classes`` by ``scipy.ndimage.label`` per grasp layer and the components of

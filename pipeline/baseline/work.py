@@ -14,6 +14,12 @@ estimate of a run's CPU time is within 0.93-1.05 of the measured one for 80 % of
 within 0.63-1.10 for all. A weight covers the Python around its operation too, which is why
 a call can cost far more than its compiled loop.
 
+When code under a weight gets cheaper, its weight drops by the saving measured on this kind of
+machine, call for call on inputs recorded from the planner's own runs (2026-12-20: labelling
+compiled, ``kernels.label8``, 172 -> 42 us a grid and 529 -> 141 us a pair-peel stack, so LABEL
+254 -> 124 and PAIR_LABEL 1358 -> 970; the free mask's squared reaches cached, 10.8 us less a
+mask of 17 pairs on average, so MASK_PAIR 5.10 -> 4.46), so that the clock still tracks CPU time.
+
 Meters are per context (``contextvars``), so plans in concurrent threads count apart, and
 code outside ``metered`` charges nothing.
 """
@@ -27,9 +33,9 @@ from contextvars import ContextVar
 # microseconds of the reference machine per counted operation (see the module docstring)
 SEARCH_NODE = 0.205  # a node a grid search reaches (searches answered by the memo are free)
 LAYER_NODE = 0.474  # a node the layered search (the towing graph) reaches
-MASK_PAIR = 5.10  # a (body disk, obstacle) pair of a free mask computed
-LABEL = 254.0  # a component labelling of a grid computed
-PAIR_LABEL = 1358.0  # the pair peel's labelling of its stack of grasp layers
+MASK_PAIR = 4.46  # a (body disk, obstacle) pair of a free mask computed
+LABEL = 124.0  # a component labelling of a grid computed
+PAIR_LABEL = 970.0  # the pair peel's labelling of its stack of grasp layers
 NEAR = 42.0  # a query of the grid nodes near a point
 CLEAR = 84.5  # a Body.clear call (a batch of swept segments)
 GAPS = 137.5  # a Body.gaps call
