@@ -787,7 +787,14 @@ class _Planner:
         C, RC = self._others(P, j)
         if Body([[0.0, 0.0]], [self.R[j]]).gap(self.G[j], C, RC, self.box) <= 0:
             return False
-        return bool(self._contacts(P, j, f, self.units, None)) and not self._contacts(P, j, f, self.units, self.G[j])
+        # ``_contacts`` without and with the goal, sharing the travel estimate
+        offs = (self.robot_radius + self.R[j] + self.gap) * self.units
+        here = self.robot.gaps(P[j] + offs, C, RC, self.box) > self.eps
+        if not here.any():
+            return False
+        reached = np.isfinite(self._travel(f, P[j] + offs[here])[0])
+        at_goal = self.robot.gaps(self.G[j] + offs[here], C, RC, self.box) > self.eps
+        return bool(reached.any()) and not bool((reached & at_goal).any())
 
     def unblock(self, P: np.ndarray, order: list[int], f: _Field, depth: int = 1) -> list[Move] | None:
         """Up to ``depth`` buffer moves and the placement they make possible, or None.
@@ -837,7 +844,7 @@ class _Planner:
             placed[k] = False
         after = placed.copy()
         after[j] = True
-        return (k == j or self._could_place(P, j, k)) and not self._walls_off(placed, after, P, j, k) \
+        return not self._walls_off(placed, after, P, j, k) and (k == j or self._could_place(P, j, k)) \
             and self._peelable(after)
 
     def _walls_off(self, placed: np.ndarray, after: np.ndarray, P: np.ndarray, j: int, k: int) -> bool:
