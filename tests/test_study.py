@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pandas as pd
 import pytest
@@ -134,3 +136,23 @@ def test_a_bad_grid_value_is_named_by_the_option_or_file_it_came_from(tmp_path):
     f.write_text("study: paper\ngrid:\n  k3: [16]\nset:\n  k1: y\n")
     with pytest.raises(InputError, match=r"^bad.yaml: set k1: expected a float"):
         load_sweep(f)
+
+
+def test_the_warm_up_compiles_what_the_studys_policies_call():
+    """The kernels numba compiles for a study's methods and policies are compiled by the
+    warm-up, before any run is timed: a run afterwards adds no signature to any engine kernel
+    (a new one is a compile, up to a minute on a fresh checkout, inside the run's compute_s)."""
+    from pipeline.engine import kernels
+    from pipeline.solve import solve
+
+    def signatures() -> dict[str, int]:
+        return {n: len(getattr(kernels, n).signatures) for n in dir(kernels)
+                if hasattr(getattr(kernels, n), "signatures")}
+
+    runs = [r for policy in ("routed", "sequenced", "annealed")
+            for r in load_study("hard", {"policy": policy}).runs[:1]]
+    warm_up(runs)
+    before = signatures()
+    for spec in runs:
+        solve(spec.problem, dataclasses.replace(spec.params, switch_budget=6))
+    assert signatures() == before

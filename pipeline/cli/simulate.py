@@ -104,7 +104,7 @@ def simulate(
             if serve_web:
                 err.print(f"web viewer: {viewers.web_viewer_url(live, web_port)}", highlight=False,
                           soft_wrap=True)
-    ex = make_executor(executor, scheduler, jobs, len(st.runs), retries, batch)
+    ex = make_executor(executor, scheduler, jobs, st.runs, retries, batch)
     outputs = Outputs(target, states=states, record=record, live=live,
                       shared=workers_share_output(executor, scheduler, shared_dir))
     result = run_with_progress(st, outputs, ex, fresh=fresh, quiet=quiet, err=err)

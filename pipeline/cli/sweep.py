@@ -68,7 +68,7 @@ def sweep(
             parsed[key] = values
         st = sweep_study(study, parsed, seeds, overrides(sets))
     target = out_dir or Path("runs") / st.name
-    ex = make_executor(executor, scheduler, jobs, len(st.runs), retries, batch)
+    ex = make_executor(executor, scheduler, jobs, st.runs, retries, batch)
     if record:
         from pipeline.sinks import recording  # noqa: F401 - imported before the workers fork
     outputs = Outputs(target, states=states, record=record,

@@ -27,7 +27,7 @@ import json
 import shutil
 import tempfile
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -81,8 +81,14 @@ class StudyOutcome:
     failed: list[tuple[str, str]] = field(default_factory=list)
 
 
-def warm_up() -> None:
-    """Compile (or load from numba's cache) the kernels with a one-part problem."""
+def warm_up(runs: Sequence[RunSpec] = ()) -> None:
+    """Compile (or load from numba's cache) the kernels before any run is timed.
+
+    A one-part problem covers the paper's reactive runs. With ``runs``, the first run of each
+    method and policy in them is also started, cut short (two switches; a planner run a tenth
+    of a second of work): a policy or method can call the kernels with other argument types,
+    which numba compiles anew, and on a fresh checkout that took a minute inside the first
+    timed run of each worker (the hard benchmark's ``compute_s``, 2026-12-20)."""
     import numpy as np
 
     from pipeline.model.params import Params
@@ -92,6 +98,12 @@ def warm_up() -> None:
                    np.array([[10.0, 10.0]]), np.array([[12.0, 10.0]]))
     solve(prob, Params(switch_budget=2))
     solve(prob, Params(switch_budget=2, variant="printed"))
+    seen: set[tuple[str, str, str]] = {("reactive", "corrected", "corrected"), ("reactive", "corrected", "printed")}
+    for spec in runs:
+        key = (spec.params.method, spec.params.policy, spec.params.variant)
+        if key not in seen:
+            seen.add(key)
+            solve(spec.problem, dataclasses.replace(spec.params, switch_budget=2, planner_work_s=0.1))
 
 
 def execute_run(task: tuple[RunSpec, Outputs]) -> dict[str, Any]:
