@@ -79,6 +79,7 @@ are the engine's).
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 import time
@@ -226,6 +227,7 @@ class _Planner:
         self.opens: dict[tuple[int, int, bytes], np.ndarray] = {}  # see _open_spots
         self.rings: dict[tuple[int, bytes, float], np.ndarray] = {}  # see _ring
         self.cuts: dict[tuple[int, bytes, bytes], tuple[np.ndarray, np.ndarray, int]] = {}  # see _shut_in
+        self.moves: dict[tuple, tuple[Move | None, int]] = {}  # see plan_move
 
     # ------------------------------------------------------------------ helpers
 
@@ -308,6 +310,24 @@ class _Planner:
         occupied, no contact direction) have not: the placement guard costs more than they do.
         """
         dest = self.G[m] if dest is None else dest
+        # the same question comes back (a deeper unblock retries its first level's buffer moves,
+        # the search revisits states): asked again, answer as before, settled nodes counted again
+        key = (id(self.grid), self.strict, P.tobytes(), f.P.tobytes(), f.r.tobytes(), m, dest.tobytes(),
+               guard is not None, loose)
+        hit = self.moves.get(key)
+        if hit is not None:
+            self.grid.evaluations += hit[1]
+            return None if hit[0] is None else dataclasses.replace(hit[0])
+        if len(self.moves) > 20_000:
+            self.moves.clear()
+        before = self.grid.evaluations
+        mv = self._plan_move(P, m, f, dest, guard, loose)
+        # kept without the robot's field after the move (megabytes): a repeat's caller searches it again
+        self.moves[key] = (None if mv is None else dataclasses.replace(mv, after=None), self.grid.evaluations - before)
+        return mv
+
+    def _plan_move(self, P: np.ndarray, m: int, f: _Field, dest: np.ndarray,
+                   guard: Callable[[], bool] | None, loose: int | None) -> Move | None:
         C, RC = self._others(P, m)
         part = Body([[0.0, 0.0]], [self.R[m]])
         if part.gap(dest, C, RC, self.box) <= 0:
