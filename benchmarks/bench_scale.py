@@ -227,7 +227,12 @@ def main() -> None:
               "1.13, 1.15); with a worker no longer making a scratch directory for a run that writes no file (it cost "
               "0.2 ms a run, 2.5 % of a worker's samples under py-spy), 1.12x (1.06, 1.14, 1.13); with a batch also "
               "sending its outcomes every 0.5 s instead of 0.25 s (half the messages through the scheduler), 1.11x "
-              "(1.07, 1.07, 1.12) and 1.07x (1.07, 1.08, 1.07).", ""]
+              "(1.07, 1.07, 1.12) and 1.07x (1.07, 1.08, 1.07).",
+              "- 2026-12-18 20:02 (`--skip-big`, in rounds, the run this file showed until 2026-12-20): `--help` 0.198 "
+              "s, the 600-run sweep 5.47 s on the local pool (efficiency 0.66) and 6.12 s on Dask (1.12x; rounds 1.13, "
+              "1.12, 1.09), a one-run study 1.16 s, the 2400-run sweep's efficiency 0.79. On 2026-12-20 the same VM ran "
+              "a one-run study in 1.8-2.4 s with that code and with the new one alike (three alternating pairs), so the "
+              "figures above are a slower VM, not slower code.", ""]
     (HERE / "scale.md").write_text("\n".join(lines) + "\n")
     print(f"written {HERE / 'scale.md'}")
 
