@@ -273,6 +273,22 @@ def test_same_tables_twice_on_a_hard_instance():
     assert tables.states_frame(spec, a).equals(tables.states_frame(spec, b))
 
 
+def test_the_survey_names_the_part_a_placement_would_wall_off():
+    """Issue 10: when no part can move, the failure says which parts could be placed but would
+    wall another part left off its goal among the placed parts (a dead end of the placement
+    order), and which, not just "no tow fits". Here part 0's goal lies in a corridor too narrow
+    for part 1 to pass it on the way to its own goal."""
+    from pipeline.baseline.planner import _Planner
+
+    p = Problem(np.array([0, 40, 0, 7.0]), 1.0, np.array([15.0, 3.5]), np.array([2.0, 2.0]),
+                np.array([[30.0, 3.5], [5.0, 3.5]]), np.array([[20.0, 3.5], [35.0, 3.5]]), "wall")
+    pl = _Planner(p, Params(), None, 36, 10.0)
+    P = np.array(p.starts, dtype=float)
+    end = pl.diagnose(P, pl.robot_field(P, np.array(p.robot_start, dtype=float)))
+    assert end.failure == "stuck: no part can move (placing it walls a part off: 0 (walls 1 off); no tow fits: 1)"
+    assert [b[0] for b in end.blocked] == [0, 1]
+
+
 def test_search_assembles_where_the_greedy_plan_gets_stuck():
     """Issue 10: on this fill-0.20 instance the greedy plan gets stuck (no tow of part 0 fits
     where it has left it); the search that runs on the remaining CPU time (backtracking over parkings)

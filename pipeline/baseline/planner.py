@@ -59,8 +59,9 @@ the plans, do not depend on the memo).
 If nothing helps, or the move budget (``4 N``; the search's ``8 N``), the time limit (CPU time, ``planner_time_s``) or
 the work limit (grid nodes settled, ``planner_work``) is spent, the planner gives up and says
 why (``RunResult.failure``, the runs table's ``failure_reason``): ``stuck: no part can move
-(...)`` with, for each part left, whether the robot cannot reach it, its goal is occupied or no
-tow fits (one survey event per part, ``mate_blocked`` / ``move_blocked``, before the final
+(...)`` with, for each part left, whether the robot cannot reach it, its goal is occupied, placing
+it would wall another part left off its goal among the placed parts (which one), or no tow fits
+(one survey event per part, ``mate_blocked`` / ``move_blocked``, before the final
 ``fixed_point`` / ``critical_point``; the greedy plan's, with ``; search: no plan ...`` after it
 when the search found none either); ``budget: moves`` (``switch_budget``); ``budget: time`` or
 ``budget: work`` (``step_budget``, the planner's compute budget). An instance the feasibility
@@ -1340,22 +1341,33 @@ class _Planner:
         return None
 
     def diagnose(self, P: np.ndarray, f: _Field) -> _End:
-        """Why no part left can move: each one unreachable, its goal occupied, or no tow fits."""
-        unreachable, occupied, no_tow = [], [], []
+        """Why no part left can move: each one unreachable, its goal occupied, placing it would
+        wall another part left off its goal among the placed parts (a wall only taking placed
+        parts off again opens: the placement order's dead end), or no tow fits."""
+        unreachable, occupied, walls, no_tow = [], [], [], []
         blocked = []
-        for j in self.remaining(P):
+        rem = self.remaining(P)
+        for j in rem:
             C, RC = self._others(P, j)
             if not self._contacts(P, j, f, self.units, None):
                 unreachable.append(j)
                 blocked.append((j, Reason.MATE_BLOCKED, Cause.CLEARANCE))
-            elif Body([[0.0, 0.0]], [self.R[j]]).gap(self.G[j], C, RC, self.box) <= 0:
+                continue
+            if Body([[0.0, 0.0]], [self.R[j]]).gap(self.G[j], C, RC, self.box) <= 0:
                 occupied.append(j)
                 blocked.append((j, Reason.MOVE_BLOCKED, Cause.CONTACT))
+                continue
+            blocked.append((j, Reason.MOVE_BLOCKED, Cause.CRITICAL))
+            P2 = P.copy()
+            P2[j] = self.G[j]
+            walled = [i for i in rem if i != j and self._open(P, i) and not self._open(P2, i)]
+            if walled:
+                walls.append(f"{j} (walls {', '.join(map(str, walled))} off)")
             else:
                 no_tow.append(j)
-                blocked.append((j, Reason.MOVE_BLOCKED, Cause.CRITICAL))
         what = [f"{name}: {', '.join(map(str, js))}" for name, js in
-                (("robot cannot reach", unreachable), ("goal occupied", occupied), ("no tow fits", no_tow)) if js]
+                (("robot cannot reach", unreachable), ("goal occupied", occupied),
+                 ("placing it walls a part off", walls), ("no tow fits", no_tow)) if js]
         return _End(Reason.FIXED_POINT, Cause.CRITICAL, "stuck: no part can move (" + "; ".join(what) + ")",
                     tuple(blocked))
 
