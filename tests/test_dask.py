@@ -176,3 +176,32 @@ def test_two_hosts_each_with_its_own_scratch_and_no_view_of_the_output(tmp_path)
     finally:
         with contextlib.suppress(StopIteration):
             next(gen)
+
+
+def test_every_worker_warms_up_before_its_first_task(cluster):
+    """The executor's initializer (the kernels' warm-up for the study's policies) runs on each
+    worker before it takes a task, so no run's compute_s counts a compile."""
+    import functools
+
+    from distributed import Client
+
+    from pipeline.model.study import load_study
+    from pipeline.run.executors import DaskExecutor
+    from pipeline.run.runner import warm_up, warm_up_runs
+
+    address, _ = cluster
+    runs = load_study("hard", {"policy": "routed"}).runs[:3]
+    key = (runs[0].params.method, runs[0].params.policy, runs[0].params.variant)
+    assert len(warm_up_runs(runs)) == 1 and key[1] == "routed"
+
+    def probe(i):  # what this worker had warmed up when the task started
+        from pipeline.run import runner
+
+        return sorted(runner.WARMED)
+
+    ex = DaskExecutor(address, jobs=2, batch=1, initializer=functools.partial(warm_up, warm_up_runs(runs)))
+    seen = [result for _, result, exc in ex.run(probe, range(6)) if exc is None]
+    assert len(seen) == 6 and all(list(key) in [list(k) for k in s] for s in seen)
+    with Client(address, timeout="30s") as c:
+        warmed = c.run(lambda: sorted(__import__("pipeline.run.runner", fromlist=["WARMED"]).WARMED))
+    assert len(warmed) == 2 and all(list(key) in [list(k) for k in w] for w in warmed.values())

@@ -18,17 +18,17 @@ from pipeline.errors import InputError
 from pipeline.model.study import RunSpec, Study
 from pipeline.run import executors
 from pipeline.run.executors import Executor
-from pipeline.run.runner import Outputs, StudyOutcome, run_study, warm_up
+from pipeline.run.runner import Outputs, StudyOutcome, run_study, warm_up, warm_up_runs
 
 
 def make_executor(kind: str, scheduler: str | None, jobs: int | None, runs: Sequence[RunSpec], retries: int,
                   batch: int | None = None) -> Executor:
-    """The executor the options ask for; local work starts with the kernels compiled for the
-    methods and policies of ``runs`` (warm_up)."""
+    """The executor the options ask for; local work, and every Dask worker, starts with the
+    kernels compiled for the methods and policies of ``runs`` (warm_up)."""
     if batch is not None and kind != "dask":
         raise InputError("--batch: only with --executor dask (the local pool streams run by run)")
     return executors.make_executor(kind, scheduler, jobs, len(runs), retries,
-                                   initializer=functools.partial(warm_up, runs), batch=batch)
+                                   initializer=functools.partial(warm_up, warm_up_runs(runs)), batch=batch)
 
 
 def run_with_progress(study: Study, outputs: Outputs, executor: Executor, *, fresh: bool, quiet: bool,

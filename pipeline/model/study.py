@@ -67,15 +67,16 @@ class Study:
     def __repr__(self) -> str:
         return f"Study({self.name!r}, {len(self.runs)} runs)"
 
-    def fingerprint(self) -> str:
+    def fingerprint(self, resolved: dict[str, Any] | None = None) -> str:
         """Hash of everything that determines the results (the study, its parameters and the
-        code that computes them): finished runs are reused only under the same fingerprint."""
-        return self._fingerprint
-
-    @functools.cached_property
-    def _fingerprint(self) -> str:
-        blob = json.dumps({"study": self.resolved(), "code": code_fingerprint()}, sort_keys=True).encode()
-        return hashlib.sha256(blob).hexdigest()[:16]
+        code that computes them): finished runs are reused only under the same fingerprint.
+        ``resolved`` is this study's ``resolved()``, if the caller has it (it takes a tenth of a
+        second for the paper study over four grid points)."""
+        if "_fingerprint" not in self.__dict__:
+            blob = json.dumps({"study": self.resolved() if resolved is None else resolved, "code": code_fingerprint()},
+                              sort_keys=True).encode()
+            self.__dict__["_fingerprint"] = hashlib.sha256(blob).hexdigest()[:16]
+        return self.__dict__["_fingerprint"]
 
     def resolved(self) -> dict[str, Any]:
         """The study as data: its source spec, the parameters and every run's problem.

@@ -227,8 +227,9 @@ class DaskExecutor:
     """
 
     def __init__(self, address: str | None = None, jobs: int | None = None, retries: int = 3,
-                 batch: int | None = None, target_s: float = 1.0):
+                 batch: int | None = None, target_s: float = 1.0, initializer: Callable[[], None] | None = None):
         self.address = address
+        self.initializer = initializer
         self.jobs = jobs or default_jobs()
         self.retries = retries
         self.batch = batch
@@ -261,6 +262,10 @@ class DaskExecutor:
         if not items:
             return
         client, cluster = self._client()
+        if self.initializer is not None:  # every worker, before its first task (see dask_warm_up)
+            from pipeline.run.dask_warm_up import WarmUp
+
+            client.register_plugin(WarmUp(self.initializer))
         key = uuid.uuid4().hex
         queue, done_var = Queue(f"disk-assembly-{key}", client=client), Variable(f"disk-assembly-done-{key}",
                                                                                   client=client)
@@ -337,14 +342,15 @@ def make_executor(kind: str, scheduler: str | None = None, jobs: int | None = No
     """The executor a command line asks for (``local`` runs one run inline).
 
     ``initializer`` runs once in this process before local work starts (the runner's kernel
-    warm-up: forked workers then start with the compiled code in memory).
+    warm-up: forked workers then start with the compiled code in memory), or once on every
+    Dask worker before its first task.
     """
     if kind not in EXECUTORS:
         raise InputError(f"--executor {kind}: expected one of {', '.join(EXECUTORS)}")
     if scheduler and kind != "dask":
         raise InputError("--scheduler: only with --executor dask")
     if kind == "dask":
-        return DaskExecutor(scheduler, jobs, retries, batch=batch)
+        return DaskExecutor(scheduler, jobs, retries, batch=batch, initializer=initializer)
     if n_runs <= 1 or jobs == 1:
         if initializer is not None:
             initializer()

@@ -81,6 +81,9 @@ class StudyOutcome:
     failed: list[tuple[str, str]] = field(default_factory=list)
 
 
+WARMED: set[tuple[str, str, str]] = set()  # the (method, policy, variant) this process has warmed up
+
+
 def warm_up(runs: Sequence[RunSpec] = ()) -> None:
     """Compile (or load from numba's cache) the kernels before any run is timed.
 
@@ -98,12 +101,21 @@ def warm_up(runs: Sequence[RunSpec] = ()) -> None:
                    np.array([[10.0, 10.0]]), np.array([[12.0, 10.0]]))
     solve(prob, Params(switch_budget=2))
     solve(prob, Params(switch_budget=2, variant="printed"))
-    seen: set[tuple[str, str, str]] = {("reactive", "corrected", "corrected"), ("reactive", "corrected", "printed")}
-    for spec in runs:
+    WARMED.update({("reactive", "corrected", "corrected"), ("reactive", "corrected", "printed")})
+    for spec in warm_up_runs(runs):
         key = (spec.params.method, spec.params.policy, spec.params.variant)
-        if key not in seen:
-            seen.add(key)
+        if key not in WARMED:
             solve(spec.problem, dataclasses.replace(spec.params, switch_budget=2, planner_work_s=0.1))
+            WARMED.add(key)
+
+
+def warm_up_runs(runs: Sequence[RunSpec]) -> list[RunSpec]:
+    """The first run of each (method, policy, variant): all ``warm_up`` needs of a study, and
+    small enough to send to every Dask worker."""
+    first: dict[tuple[str, str, str], RunSpec] = {}
+    for spec in runs:
+        first.setdefault((spec.params.method, spec.params.policy, spec.params.variant), spec)
+    return list(first.values())
 
 
 def execute_run(task: tuple[RunSpec, Outputs]) -> dict[str, Any]:
@@ -143,7 +155,8 @@ def prepare_directory(study: Study, out: Outputs, fresh: bool, fp: str | None = 
     """Create or check the study directory; refuse to mix results of different studies."""
     d = out.directory
     meta = d / "study.json"
-    fp = fp or study.fingerprint()
+    resolved = study.resolved() if fresh or not meta.exists() else None  # once: for the hash and study.json
+    fp = fp or study.fingerprint(resolved)
     if fresh and d.exists():
         for name in ("states", "recordings", ".checkpoints"):
             shutil.rmtree(d / name, ignore_errors=True)
@@ -164,7 +177,7 @@ def prepare_directory(study: Study, out: Outputs, fresh: bool, fp: str | None = 
     io.clean_partial_files(d)
     if not meta.exists():
         # compact: json's C encoder does not indent, and study.json holds every run's problem
-        io.write_text(json.dumps({"format": FORMAT_VERSION, "fingerprint": fp, **study.resolved()},
+        io.write_text(json.dumps({"format": FORMAT_VERSION, "fingerprint": fp, **(resolved or study.resolved())},
                                  separators=(",", ":")), meta)
 
 
@@ -187,8 +200,8 @@ def run_study(
 
 def _run_study(study: Study, out: Outputs, executor: Executor, fresh: bool,
                on_progress: Callable[[str, dict[str, Any] | None, bool], None] | None) -> StudyOutcome:
+    prepare_directory(study, out, fresh)
     fp = study.fingerprint()
-    prepare_directory(study, out, fresh, fp)
     # only the finished runs' ids are held: their rows are read back from the checkpoints
     # when the tables are built, chunk by chunk, so memory does not grow with the study
     checkpoints = Checkpoints(out.checkpoints_dir, fp)
@@ -213,7 +226,7 @@ def _run_with(study: Study, out: Outputs, executor: Executor, checkpoints: Check
             finished.add(run_id)
             if on_progress:
                 on_progress(run_id, rec["run"], True)
-    todo = [spec for spec in study.runs if spec.run_id not in finished]
+    todo = _by_instance([spec for spec in study.runs if spec.run_id not in finished])
     reused = len(finished)
     failed: list[tuple[str, str]] = []
     for (spec, _), rec, exc in executor.run(execute_run, [(s, out) for s in todo]):
@@ -230,6 +243,16 @@ def _run_with(study: Study, out: Outputs, executor: Executor, checkpoints: Check
             on_progress(spec.run_id, rec["run"], False)
     runs = build_tables(study, out, finished, checkpoints)
     return StudyOutcome(study, out.directory, runs, reused, len(todo) - len(failed), failed)
+
+
+def _by_instance(specs: list[RunSpec]) -> list[RunSpec]:
+    """The runs in study order, those of one instance next to each other: a sweep's grid points
+    run each instance again, and side by side they share a task, so a worker computes the
+    instance's columns (the feasibility check among them) once, not once a grid point. The
+    tables keep study order whatever order the runs finish in."""
+    first: dict[tuple, int] = {}
+    rank = [first.setdefault(tables.instance_key(s), len(first)) for s in specs]
+    return [specs[i] for i in sorted(range(len(specs)), key=rank.__getitem__)]
 
 
 # The tables are built (and written, a row group each) a chunk of runs at a time, so memory does

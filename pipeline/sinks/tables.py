@@ -14,6 +14,8 @@ table under its final name.
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 import pandas as pd
 
@@ -30,6 +32,7 @@ CAUSE_TYPE = pd.CategoricalDtype(list(CAUSES))
 def run_row(spec: RunSpec, res: RunResult) -> dict:
     """The run's row of runs.parquet: identity, outcome, metrics, then every input."""
     p = spec.problem
+    inst = _instance(spec)
     row = {
         "run_id": spec.run_id,
         "study": spec.study,
@@ -37,8 +40,8 @@ def run_row(spec: RunSpec, res: RunResult) -> dict:
         "goal": spec.goal,
         "config": spec.config,
         "seed": spec.seed,
-        "log10_beta": spec.log10_beta,
-        "goal_density": goal_density(p.goals, p.radii),
+        "log10_beta": inst.log10_beta,
+        "goal_density": inst.goal_density,
         "n_parts": p.n_parts,
         "success": res.success,
         "termination": res.termination,
@@ -50,7 +53,7 @@ def run_row(spec: RunSpec, res: RunResult) -> dict:
         "pi_budget": res.pi_budget,
         "robot_path": res.robot_path,
         "part_path": res.part_path,
-        "initial_error": float(np.linalg.norm(p.starts - p.goals)),
+        "initial_error": inst.initial_error,
         "t_final": res.t_final,
         "min_clearance": float(res.states.clearance.min()),
         "states_rows": res.states.rows,
@@ -63,9 +66,9 @@ def run_row(spec: RunSpec, res: RunResult) -> dict:
     })
     # issue 10: the benchmark's dimensions and the feasibility verdict (added after every
     # existing column, so no existing value changes)
-    verdict = _feasibility(spec)
+    verdict = inst.verdict
     row.update({
-        "fill": workspace_fill(p),
+        "fill": inst.fill,
         "layout": spec.layout,
         "feasibility": verdict.verdict,
         "feasibility_check": verdict.check,
@@ -76,20 +79,37 @@ def run_row(spec: RunSpec, res: RunResult) -> dict:
     return row
 
 
-_VERDICTS: dict[tuple, Verdict] = {}
+class _Instance(NamedTuple):
+    log10_beta: float
+    goal_density: float
+    initial_error: float
+    fill: float
+    verdict: Verdict
 
 
-def _feasibility(spec: RunSpec) -> Verdict:
-    """The feasibility verdict, once per instance and process (a sweep runs each instance at
-    every grid point; the check costs milliseconds, the row microseconds)."""
+_INSTANCES: dict[tuple, _Instance] = {}
+
+
+def instance_key(spec: RunSpec) -> tuple:
+    """What the instance columns of a run's row depend on: the problem and two tolerances."""
     p, q = spec.problem, spec.params
-    key = (p.box.tobytes(), p.robot_radius, p.robot_start.tobytes(), p.radii.tobytes(), p.starts.tobytes(),
-           p.goals.tobytes(), q.goal_tol, q.mate_tol)
-    if key not in _VERDICTS:
-        if len(_VERDICTS) > 4096:
-            _VERDICTS.clear()
-        _VERDICTS[key] = feasibility(p, q.goal_tol, q.mate_tol)
-    return _VERDICTS[key]
+    return (p.box.tobytes(), p.robot_radius, p.robot_start.tobytes(), p.radii.tobytes(), p.starts.tobytes(),
+            p.goals.tobytes(), q.goal_tol, q.mate_tol)
+
+
+def _instance(spec: RunSpec) -> _Instance:
+    """The row's columns that depend on the instance alone, once per instance and process (a
+    sweep runs each instance at every grid point; the feasibility check costs milliseconds, the
+    rest of the row microseconds)."""
+    key = instance_key(spec)
+    if key not in _INSTANCES:
+        if len(_INSTANCES) > 4096:
+            _INSTANCES.clear()
+        p, q = spec.problem, spec.params
+        _INSTANCES[key] = _Instance(spec.log10_beta, goal_density(p.goals, p.radii),
+                                    float(np.linalg.norm(p.starts - p.goals)), workspace_fill(p),
+                                    feasibility(p, q.goal_tol, q.mate_tol))
+    return _INSTANCES[key]
 
 
 def bodies_frame(spec: RunSpec) -> pd.DataFrame:
