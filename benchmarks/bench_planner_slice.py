@@ -51,9 +51,9 @@ def main() -> None:
         out = pool.map(one, specs, chunksize=1)
     by: dict[str, list[int]] = {}
     for rid, ok, cpu, spent, why, moves in out:
-        head, _, search = why.partition("; search: ")  # keep how the search ended: its tries
+        head, _, rest = why.partition("; ")  # the greedy plan's end, shortened; then the reversed plan's and the search's
         print(f"{rid:30s} {'assembled' if ok else 'failed':9s} {cpu:5.2f} s CPU {spent:5.2f} s work  {moves:3d} moves  "
-              f"{head[:60]}{'...' if len(head) > 60 else ''}{'; search: ' + search if search else ''}")
+              f"{head[:60]}{'...' if len(head) > 60 else ''}{'; ' + rest if rest else ''}")
         by.setdefault(rid[:3], [0, 0])
         by[rid[:3]][0] += ok
         by[rid[:3]][1] += 1

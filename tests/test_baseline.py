@@ -309,14 +309,17 @@ def test_search_assembles_where_the_greedy_plan_gets_stuck():
     assert np.array_equal(res.trace, again.trace) and np.array_equal(res.events, again.events)
 
 
-def test_the_search_fills_a_dense_cluster_taking_placed_parts_off_again():
+def test_the_search_fills_a_dense_cluster_taking_placed_parts_off_again(monkeypatch):
     """Issue 10: this fill-0.20 compact instance assembles only with a plan longer than the greedy
     plan's move budget (4 N; the search's is 6 N) that takes parts off their goals and comes back
     to sets of placed parts it had left: the search used to cut such a plan at the first repeat
-    (``_circles``), and failed here. The plan is safe."""
+    (``_circles``), and failed here. The plan is safe. (The forward search alone: the reversed
+    plan, which runs first now, assembles it in 32 moves.)"""
+    from pipeline.baseline import planner
     from pipeline.baseline.planner import MOVES_PER_PART, SEARCH_MOVES_PER_PART
     from pipeline.trajectory import event_columns
 
+    monkeypatch.setattr(planner, "REVERSED", False)
     spec = {r.run_id: r for r in load_study("hard").runs}["n12-d0.35-f0.200-compact-08"]
     p, n = spec.problem, spec.problem.n_parts
     res = plan(p, spec.params)
@@ -333,14 +336,38 @@ def test_the_search_fills_a_dense_cluster_taking_placed_parts_off_again():
     assert taken_off and returns
 
 
+def test_a_plan_made_backwards_assembles_what_the_forward_search_does_not(monkeypatch):
+    """Issue 10: planned from the goals to the starts (the parts taken out of their goals one by
+    one) and played backwards, this fill-0.20 instance assembles in 3 s of work; the forward
+    greedy plan and search do not in the same work. The reversed plan must end where the robot
+    can walk to its start (that walk opens the forward plan): the plan is safe on every row,
+    starts at the robot's start, moves the robot no further than a row spacing between rows,
+    and is the same when planned again."""
+    from pipeline.baseline import planner
+
+    spec = {r.run_id: r for r in load_study("hard").runs}["n08-f0.200-scattered-05"]
+    p = spec.problem
+    res = plan(p, spec.params, work_s=3.0)
+    assert res.success, res.failure
+    check_plan(p, res, spec.params)
+    again = plan(p, spec.params, work_s=3.0)
+    assert np.array_equal(res.trace, again.trace) and np.array_equal(res.events, again.events)
+    monkeypatch.setattr(planner, "REVERSED", False)
+    forward = plan(p, spec.params, work_s=3.0)
+    assert not forward.success and "search: no plan" in forward.failure
+
+
 def test_the_search_takes_back_a_placement_that_walls_a_part_off(monkeypatch):
     """Issue 10: this fill-0.20 compact instance ends, again and again, where every part left
     would wall another off among the placed parts. Taking back the placement that made it so
     (``_walling_step``: the latest placed part p without which the wall is gone, deferred until
     the walled part is placed) assembles it; backtracking over parkings alone did not in the
-    same work. Each deferral names a wall that p really closes, and the plan is safe."""
+    same work. Each deferral names a wall that p really closes, and the plan is safe. (The
+    forward search alone: the reversed plan assembles it too.)"""
+    from pipeline.baseline import planner
     from pipeline.baseline.planner import _Planner
 
+    monkeypatch.setattr(planner, "REVERSED", False)
     spec = {r.run_id: r for r in load_study("hard").runs}["n08-d0.35-f0.200-compact-06"]
     p = spec.problem
     seen: list[tuple[bool, bool]] = []

@@ -35,11 +35,16 @@ state it leaves (parts reachable, goals freed: it must improve, so the plan cann
 two buffer moves and the placement. Searches run on a coarse grid first (at most
 GRID_NODES nodes) and on the fine one only when the coarse one finds nothing.
 
-That greedy plan comes first, and it is kept whenever it assembles (so its plans, the paper
-study's included, do not depend on what follows). Most greedy failures at high fill are dead
-ends it made itself: a part parked where it walls itself or another part in, or an order that
-closes a pocket too early. So when it gets stuck, or spends its moves, with CPU time left, a
-search runs on that time (``_Planner._search``): the greedy plan continued with looser rules
+That greedy plan comes first, and it is kept whenever it assembles within GREEDY_WORK_S of
+work (so its plans, the paper study's included, do not depend on what follows). Most greedy
+failures at high fill are dead ends it made itself: a part parked where it walls itself or
+another part in, or an order that closes a pocket too early. Filling a dense goal cluster is
+where they happen, and taking it apart is easy: so next the reversed problem (the parts from
+their goals to their starts) is planned the same way, greedy plan and search, and its plan is
+played backwards (``_Planner._reversed``; a tow or a walk run backwards is as collision-free as
+forwards). Its last move must leave the robot where it can walk to the robot's real start.
+Failing that, on the work left, a search from where the greedy plan stopped
+(``_Planner._search``): the greedy plan continued with looser rules
 (a part parked more often, parked on a goal still to be filled), then backtracking over the
 parkings (the last parking of a part still left taken back and its spot banned) and over the
 placements that wall a part off (taken back, that part deferred), the later first, then restarts
@@ -120,6 +125,8 @@ TOW_REGRASP_COST = 4.0  # added to the walk of each change of grasp there: fewer
 TOW_GRAPH_TRIES = 3  # parts a search step tries the towing graph for
 PAIR_OUT_SHARE = 0.5  # a goal is out when its pair's class has this share of the largest one's nodes
 GUARD_RESOLUTION = 1.0  # the grid of the pair peel (_pair_out): a guard, so coarser than the searches'
+GREEDY_WORK_S = 1.0  # seconds of work the greedy plan may take before the reversed plan runs (see solve)
+REVERSED = True  # plan the reversed problem when the greedy plan fails (see _reversed)
 
 
 
@@ -175,8 +182,15 @@ class _Planner:
     """The planner's state between moves: the grid, the contact directions, the deadline."""
 
     def __init__(self, problem: Problem, params: Params, resolution: float | None, n_angles: int, time_limit: float,
-                 started: float | None = None, work_limit: float = math.inf, meter: work.Meter | None = None):
+                 started: float | None = None, work_limit: float = math.inf, meter: work.Meter | None = None,
+                 home: np.ndarray | None = None):
         self.pb = problem
+        self.params, self.resolution, self.n_angles = params, resolution, n_angles
+        # the reversed problem's planner (see _reversed): its last move must leave the robot where
+        # it can walk to ``home``, the forward problem's robot start
+        self.home = None if home is None else np.asarray(home, dtype=np.float64)
+        self.home_fields: dict[int, _Field] = {}  # grid id -> the robot's field from home, every part placed
+        self.other_evaluations = 0  # grid nodes settled by the reversed problem's planner
         self.n = problem.n_parts
         self.R = np.asarray(problem.radii)
         self.robot_radius = problem.robot_radius
@@ -201,6 +215,7 @@ class _Planner:
         # CPU time: the limit holds on a busy machine. It is the whole run's (from ``started``, the
         # feasibility check included), less RESULT_RESERVE_S for laying the plan out afterwards
         started = time.process_time() if started is None else started
+        self.started = started
         self.deadline = started + time_limit - min(RESULT_RESERVE_S, 0.1 * time_limit)
         # the work limit (reference seconds, pipeline.baseline.work): the same on every machine
         self.work_limit = work_limit
@@ -260,6 +275,17 @@ class _Planner:
         free = self.grid.free(self.robot, P, self.R, self.eps)
         src = self.grid.connect(r, free, self._robot_vis(P))
         return _Field(P.copy(), r.copy(), free, self.grid.search(free, src))
+
+    def _home_field(self) -> _Field:
+        hf = self.home_fields.get(id(self.grid))
+        if hf is None:
+            assert self.home is not None
+            hf = self.home_fields[id(self.grid)] = self.robot_field(self.G, self.home)
+        return hf
+
+    def _reach_home(self, q: np.ndarray) -> np.ndarray:
+        """Whether the robot at each point (M, 2) could walk home once every part is placed."""
+        return np.isfinite(self._travel(self._home_field(), q)[0])
 
     def _robot_vis(self, P: np.ndarray) -> Visible:
         return lambda a, b: self.robot.clear(a, b, P, self.R, self.box, self.eps)
@@ -339,6 +365,9 @@ class _Planner:
         if straight > 0:
             units = np.vstack([-d / straight, d / straight, units])  # pushing from behind, pulling ahead
         cands = self._contacts(P, m, f, units, dest)
+        if cands and self.home is not None and self.remaining(P) == [m] and np.array_equal(dest, self.G[m]):
+            home = self._reach_home(dest + np.array([o for _, o, _ in cands]))  # the last move: end where home is
+            cands = [c for c, ok in zip(cands, home) if ok]
         if cands:
             shut = self._shut_in(P, m, dest, np.array([o for _, o, _ in cands]), f, loose)
             cands = [c for c, s in zip(cands, shut) if not s]
@@ -1373,25 +1402,112 @@ class _Planner:
 
     @property
     def evaluations(self) -> int:
-        """Grid nodes settled by every search, on both grids."""
-        return sum(g.evaluations for g in self.grids)
+        """Grid nodes settled by every search, on both grids (and the reversed problem's)."""
+        return sum(g.evaluations for g in self.grids) + self.other_evaluations
+
+    def _on(self, grid: Grid, fn: Callable, *args):
+        """``fn(*args)`` with ``grid`` as the current grid."""
+        was, self.grid = self.grid, grid
+        try:
+            return fn(*args)
+        finally:
+            self.grid = was
 
     def solve(self) -> tuple[list[Move], _End]:
         """Plan until every part is at its goal, or give up; returns (moves, how it ended).
 
-        The greedy plan first; if it gets stuck (or spends its moves) with CPU time left, the
-        search (``_search``) tries to do better, and the greedy plan's end is reported when it
-        does not assemble either.
+        The greedy plan first, cut at GREEDY_WORK_S of work (where it fails at high fill, it
+        fails late: 0.2-9.5 s of work on the hard benchmark's fill-0.20 instances); if it gets
+        stuck, spends its moves or is cut, the reversed plan (``_reversed``), then the search
+        from where the greedy plan stopped (``_search``), on the work left. The greedy plan's
+        end is reported when neither assembles, with how both ended. The reversed problem's own
+        planner runs the greedy plan uncut, then the search.
         """
         P = np.array(self.pb.starts, dtype=np.float64)
         r = np.array(self.pb.robot_start, dtype=np.float64)
-        moves, end, state = self._attempt(P, r, [])
-        if end.reason in (Reason.ASSEMBLED, Reason.STEP_BUDGET):
+        forward = self.home is None and REVERSED
+        stop = self.work_stop
+        if forward:  # the greedy plan's cap: where it fails, it fails late (see _reversed)
+            self.work_stop = min(stop, self.meter.us + GREEDY_WORK_S * 1e6)
+        try:
+            moves, end, state = self._attempt(P, r, [])
+        finally:
+            self.work_stop = stop
+        capped = end.reason == Reason.STEP_BUDGET and self.spent == "work" and self.meter.us <= stop
+        if end.reason == Reason.ASSEMBLED or (end.reason == Reason.STEP_BUDGET and not capped):
             return moves, end
+        if capped:  # if nothing assembles, the whole budget will have been spent
+            self.spent = ""
+            end = _End(Reason.STEP_BUDGET, Cause.NONE,
+                       f"budget: work ({self.work_limit:g} s of work spent; the greedy plan, cut at "
+                       f"{GREEDY_WORK_S:g} s, left parts {_listed(self.remaining(state[0]))} off goal)")
+        notes = []
+        if forward:
+            found, why = self._reversed()
+            if found is not None:
+                return found, _End(Reason.ASSEMBLED)
+            notes.append(f"reversed: {why}")
         found, why = self._search(moves, state)
         if found is not None:
             return found, _End(Reason.ASSEMBLED)
-        return moves, _End(end.reason, end.cause, f"{end.failure}; search: {why}", end.blocked)
+        notes.append(f"search: {why}")
+        return moves, _End(end.reason, end.cause, "; ".join([end.failure, *notes]), end.blocked)
+
+    def _reversed(self) -> tuple[list[Move] | None, str]:
+        """Plan the problem backwards, then play the plan in reverse.
+
+        A tow or a walk run backwards is as collision-free as forwards, so a plan that takes the
+        parts from their goals to their starts, read from its end, assembles. Filling a dense goal
+        cluster is where forward plans dead-end (placing a part walls another off); the reversed
+        problem takes the cluster apart instead, which the pair peel finds easy. The robot's
+        start there is free with every part placed (the robot start itself, else the nearest
+        node of the largest free region); its plan must end where the robot can walk to its real
+        start (``home``), since that walk opens the forward plan. On the work and time left.
+        """
+        r0 = np.array(self.pb.robot_start, dtype=np.float64)
+        start = r0
+        if self.robot.gaps(r0[None], self.G, self.R, self.box)[0] <= 2 * self.eps:
+            free = self.grid.free(self.robot, self.G, self.R, self.eps)
+            lab = self.grid.components(free)
+            if not lab.any():
+                return None, "no room for the robot among the goals"
+            biggest = np.bincount(lab[lab > 0]).argmax()
+            nodes = np.flatnonzero(lab == biggest)
+            start = self.grid.nodes[nodes[np.argmin(np.linalg.norm(self.grid.nodes[nodes] - r0, axis=1))]]
+        problem = Problem(self.box, self.robot_radius, start, self.R, self.G, np.array(self.pb.starts),
+                          f"{self.pb.name or 'problem'} reversed")
+        rev = _Planner(problem, self.params, self.resolution, self.n_angles, self.time_limit, self.started,
+                       self.work_limit, self.meter, home=r0)
+        try:
+            back, end = rev.solve()
+        finally:
+            self.other_evaluations += rev.evaluations
+        if end.reason != Reason.ASSEMBLED:  # how its greedy plan ended (without the survey), then its search
+            head, _, search = end.failure.partition("; search: ")
+            return None, head.split(" (")[0] + (f", then no plan from its search ({search})" if search else "")
+        e = back[-1].tow[-1] + back[-1].offset
+        walk = None
+        for g in rev.grids:  # the walk from the robot's start to where the reversed plan ends
+            rev.grid = g
+            cost, node = rev._travel(rev._home_field(), e[None])
+            if math.isfinite(cost[0]):
+                walk = rev._travel_path(rev._home_field(), e, int(node[0]))
+                break
+        if walk is None:
+            return None, "no walk from the robot's start to the reversed plan's end"
+        moves = []
+        for j in range(len(back) - 1, -1, -1):
+            mv = back[j]
+            travel = walk if j == len(back) - 1 else back[j + 1].travel[::-1]
+            tow = mv.tow[::-1].copy()
+            moves.append(Move(mv.part, np.array(travel, dtype=np.float64), tow, mv.offset.copy(),
+                              buffer=not np.array_equal(tow[-1], self.G[mv.part])))
+        P = np.array(self.pb.starts, dtype=np.float64)
+        for mv in moves:
+            assert np.array_equal(P[mv.part], mv.tow[0]), "a reversed move starts where its part is"
+            P[mv.part] = mv.tow[-1]
+        assert not self.remaining(P), "the reversed plan assembles"
+        return moves, ""
 
     def _search(self, moves: list[Move],
                 state: tuple[np.ndarray, np.ndarray, np.ndarray]) -> tuple[list[Move] | None, str]:
@@ -1537,6 +1653,11 @@ class _Planner:
         try:
             while True:
                 rem = self.remaining(P)
+                if not rem and self.home is not None and not any(self._on(g, self._reach_home, r[None])[0]
+                                                                  for g in self.grids):
+                    # a last move that did not come from plan_move (a re-grasp, the towing graph)
+                    return moves, _End(Reason.FIXED_POINT, Cause.CRITICAL, "stuck: the robot cannot get home"), \
+                        (P, r, self.buffered)
                 if not rem:
                     return moves, _End(Reason.ASSEMBLED), (P, r, self.buffered)
                 if len(moves) >= budget:
