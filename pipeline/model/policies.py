@@ -53,7 +53,9 @@ POLICIES: dict[str, Policy] = {
         Policy("sequenced-sum", "As sequenced, but move-part keeps gamma summed over all parts (eq. 5): "
                "isolates the own-error cost.", {"method": "sequenced", "own_error": False, "switch_budget": 400}),
         Policy("planner", "The sequential planning baseline (pipeline.baseline): one part at a time along "
-               "collision-free paths, ordered by a blocking graph, with buffer positions.", {"method": "planner"}),
+               "collision-free paths, ordered by a blocking graph, with buffer positions; when that greedy plan "
+               "fails, the problem planned backwards (goals to starts) and played in reverse, then a search.",
+               {"method": "planner"}),
     )
 }
 
