@@ -1436,11 +1436,8 @@ class _Planner:
         capped = end.reason == Reason.STEP_BUDGET and self.spent == "work" and self.meter.us <= stop
         if end.reason == Reason.ASSEMBLED or (end.reason == Reason.STEP_BUDGET and not capped):
             return moves, end
-        if capped:  # if nothing assembles, the whole budget will have been spent
+        if capped:
             self.spent = ""
-            end = _End(Reason.STEP_BUDGET, Cause.NONE,
-                       f"budget: work ({self.work_limit:g} s of work spent; the greedy plan, cut at "
-                       f"{GREEDY_WORK_S:g} s, left parts {_listed(self.remaining(state[0]))} off goal)")
         notes = []
         if forward:
             found, why = self._reversed()
@@ -1451,6 +1448,14 @@ class _Planner:
         if found is not None:
             return found, _End(Reason.ASSEMBLED)
         notes.append(f"search: {why}")
+        if capped:  # the greedy plan did not end on its own: say where it was cut, and what ended the rest
+            left = _listed(self.remaining(state[0]))
+            cut = f"the greedy plan, cut at {GREEDY_WORK_S:g} s, left parts {left} off goal"
+            if self.spent:
+                limit = f"{self.work_limit:g} s of work" if self.spent == "work" else f"{self.time_limit:g} s"
+                end = _End(Reason.STEP_BUDGET, Cause.NONE, f"budget: {self.spent} ({limit} spent; {cut})")
+            else:
+                end = _End(Reason.FIXED_POINT, Cause.CRITICAL, f"stuck: {cut}")
         return moves, _End(end.reason, end.cause, "; ".join([end.failure, *notes]), end.blocked)
 
     def _reversed(self) -> tuple[list[Move] | None, str]:
