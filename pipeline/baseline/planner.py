@@ -127,6 +127,7 @@ PAIR_OUT_SHARE = 0.5  # a goal is out when its pair's class has this share of th
 GUARD_RESOLUTION = 1.0  # the grid of the pair peel (_pair_out): a guard, so coarser than the searches'
 GREEDY_WORK_S = 1.0  # seconds of work the greedy plan may take before the reversed plan runs (see solve)
 REVERSED = True  # plan the reversed problem when the greedy plan fails (see _reversed)
+REVERSED_SHARE = 1.0  # of the work left after the greedy plan, what the reversed plan may spend (the search: the rest)
 
 
 
@@ -1483,6 +1484,7 @@ class _Planner:
                           f"{self.pb.name or 'problem'} reversed")
         rev = _Planner(problem, self.params, self.resolution, self.n_angles, self.time_limit, self.started,
                        self.work_limit, self.meter, home=r0)
+        rev.work_stop = min(rev.work_stop, self.meter.us + REVERSED_SHARE * (self.work_stop - self.meter.us))
         try:
             back, end = rev.solve()
         finally:
