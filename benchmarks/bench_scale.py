@@ -232,7 +232,15 @@ def main() -> None:
               "s, the 600-run sweep 5.47 s on the local pool (efficiency 0.66) and 6.12 s on Dask (1.12x; rounds 1.13, "
               "1.12, 1.09), a one-run study 1.16 s, the 2400-run sweep's efficiency 0.79. On 2026-12-20 the same VM ran "
               "a one-run study in 1.8-2.4 s with that code and with the new one alike (three alternating pairs), so the "
-              "figures above are a slower VM, not slower code.", ""]
+              "figures above are a slower VM, not slower code.",
+              "- 2026-12-20 14:47 (`--skip-big`, in rounds; before Dask workers warmed up ahead of their first task, "
+              "463de4e): `--help` 0.334 s, the 600-run sweep 7.71 s on the local pool (efficiency 0.62) and 9.42 s on "
+              "Dask (1.22x; rounds 1.15, 1.07, 1.31), a one-run study 2.02 s, the 2400-run sweep's efficiency 0.75.",
+              "- 2026-12-20 17:06 (`--skip-big`, in rounds, the code of the run above): `--help` 0.317 s, the 600-run "
+              "sweep 8.73 s on the local pool (efficiency 0.64) and 9.08 s on Dask (1.04x; rounds 1.04, 1.04, 1.09), a "
+              "one-run study 2.26 s. Four minutes later the run above gave 1.14x: one round's ratio moves by more than "
+              "any of today's changes.",
+              ""]
     (HERE / "scale.md").write_text("\n".join(lines) + "\n")
     print(f"written {HERE / 'scale.md'}")
 
