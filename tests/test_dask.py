@@ -128,7 +128,10 @@ def test_a_batch_whose_worker_dies_reruns_only_its_unfinished_runs(tmp_path, clu
         return i * i
 
     got = []
-    for item, result, exc in DaskExecutor(address, jobs=2, retries=3, batch=8).run(slow, range(40)):
+    # every outcome is sent as soon as its run ends (the default groups 0.5 s of them, which a dead
+    # worker takes with it): what remains to redo is then the run in progress alone
+    executor = DaskExecutor(address, jobs=2, retries=3, batch=8, report_every_s=0.02)
+    for item, result, exc in executor.run(slow, range(40)):
         assert exc is None
         got.append((item, result))
         if len(got) == 6:
@@ -137,8 +140,8 @@ def test_a_batch_whose_worker_dies_reruns_only_its_unfinished_runs(tmp_path, clu
     assert sorted(got) == [(i, i * i) for i in range(40)]  # every run reported once
     runs = [int(x) for x in log.read_text().split()]
     again = sorted(i for i in set(runs) if runs.count(i) > 1)
-    # only what the killed worker had not reported yet may run again: the run in progress and
-    # the outcomes still on their way (one batch of 8 was in its hands, and had reported some)
+    # only what the killed worker had not reported may run again: the run in progress, and one
+    # whose outcome was on its way (one batch of 8 was in its hands, and had reported some)
     assert len(runs) - 40 <= 2 and len(again) <= 2, again
 
 

@@ -176,12 +176,14 @@ class BatchSizer:
 REPORT_EVERY_S = 0.5  # a Dask batch sends its finished runs' outcomes at most this often (see benchmarks/scale.md)
 
 
-def _dask_batch(fn: Callable[[Any], Any], batch: list[tuple[int, Any]], queue_name: str, done_name: str) -> int:
+def _dask_batch(fn: Callable[[Any], Any], batch: list[tuple[int, Any]], queue_name: str, done_name: str,
+                report_every_s: float = REPORT_EVERY_S) -> int:
     """A Dask task: run a batch, putting the finished runs' outcomes on the client's queue as it
-    goes, a group every REPORT_EVERY_S (so results stream back while the batch runs, and the
+    goes, a group every ``report_every_s`` (so results stream back while the batch runs, and the
     scheduler, which relays the queue, handles a message per group rather than per run). A
     batch the scheduler re-runs (its worker died) skips the runs the client already has, from
-    the shared ``done`` variable; the runs of the group a dead worker had not sent are redone.
+    the shared ``done`` variable; the runs of the group a dead worker had not sent (up to
+    ``report_every_s`` of work, plus the run in progress) are redone.
     """
     import time as _time
 
@@ -206,7 +208,7 @@ def _dask_batch(fn: Callable[[Any], Any], batch: list[tuple[int, Any]], queue_na
         now = _time.perf_counter()
         group.append((index, outcome[0], outcome[1], now - t0))
         ran += 1
-        if now - sent >= REPORT_EVERY_S:
+        if now - sent >= report_every_s:
             queue.put(group)
             group, sent = [], now
     if group:
@@ -223,12 +225,15 @@ class DaskExecutor:
     a Dask queue. A run that raises is retried up to ``retries`` times; when a batch's worker
     dies, only the batch's runs that had not reported are run again (by the scheduler's own
     rescheduling, which skips the finished ones, or by a new batch). Results come in
-    completion order; the runner restores study order.
+    completion order; the runner restores study order. ``report_every_s`` trades scheduler
+    messages against the work a dead worker takes with it (its unsent group of outcomes).
     """
 
     def __init__(self, address: str | None = None, jobs: int | None = None, retries: int = 3,
-                 batch: int | None = None, target_s: float = 1.0, initializer: Callable[[], None] | None = None):
+                 batch: int | None = None, target_s: float = 1.0, initializer: Callable[[], None] | None = None,
+                 report_every_s: float = REPORT_EVERY_S):
         self.address = address
+        self.report_every_s = report_every_s
         self.initializer = initializer
         self.jobs = jobs or default_jobs()
         self.retries = retries
@@ -293,10 +298,10 @@ class DaskExecutor:
                     n = min(sizer.size(len(todo), workers), len(todo))
                     idx = [todo.popleft() for _ in range(n)]
                     fut = client.submit(_dask_batch, fn, [(i, items[i]) for i in idx], queue.name, done_var.name,
-                                        pure=False)
+                                        self.report_every_s, pure=False)
                     in_flight[fut] = idx
                 with contextlib.suppress(TimeoutError):  # no batch finished: read the queue anyway
-                    dask_wait(list(in_flight), timeout=REPORT_EVERY_S, return_when="FIRST_COMPLETED")
+                    dask_wait(list(in_flight), timeout=max(self.report_every_s, 0.01), return_when="FIRST_COMPLETED")
                 finished = [f for f in in_flight if f.done()]
                 for i, result, exc, seconds in itertools.chain.from_iterable(queue.get(batch=True)):
                     if i in done:
@@ -322,7 +327,7 @@ class DaskExecutor:
                         if fail_or_retry(i, why):
                             done.add(i)
                             yield items[i], None, why
-                if len(done) > published and time.monotonic() - last_publish > 0.5:
+                if len(done) > published and time.monotonic() - last_publish > self.report_every_s:
                     done_var.set(sorted(done))  # for batches the scheduler re-runs after a worker died
                     published, last_publish = len(done), time.monotonic()
         finally:
