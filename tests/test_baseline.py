@@ -342,9 +342,11 @@ def test_a_plan_made_backwards_assembles_what_the_forward_search_does_not(monkey
     greedy plan and search do not in the same work. The reversed plan must end where the robot
     can walk to its start (that walk opens the forward plan): the plan is safe on every row,
     starts at the robot's start, moves the robot no further than a row spacing between rows,
-    and is the same when planned again."""
+    and is the same when planned again. (The reversed plan's own search assembles it: the join
+    is off, which tries first here, fails and takes 4 s: by default it assembles in 5.4 s.)"""
     from pipeline.baseline import planner
 
+    monkeypatch.setattr(planner, "JOINED", False)
     spec = {r.run_id: r for r in load_study("hard").runs}["n08-f0.200-scattered-05"]
     p = spec.problem
     res = plan(p, spec.params, work_s=3.0)
@@ -355,6 +357,37 @@ def test_a_plan_made_backwards_assembles_what_the_forward_search_does_not(monkey
     monkeypatch.setattr(planner, "REVERSED", False)
     forward = plan(p, spec.params, work_s=3.0)
     assert not forward.success and "search: no plan" in forward.failure
+
+
+def test_a_reversed_plan_finished_forwards_assembles_what_neither_direction_does(monkeypatch):
+    """Issue 10: on this fill-0.20 instance the forward greedy plan and the reversed one both
+    stop short (the reversed one packing the last parts among their starts). A forward plan from
+    the starts to where the reversed plan stopped, played backwards, finishes it (``_joined``):
+    the joined plan assembles in 3 s of work, is safe on every row and the same when planned
+    again; without the join, the same work assembles nothing."""
+    from pipeline.baseline import planner
+    from pipeline.baseline.planner import _Planner
+
+    spec = {r.run_id: r for r in load_study("hard").runs}["n08-f0.200-scattered-04"]
+    p = spec.problem
+    joined = _Planner._joined
+    found: list[bool] = []
+
+    def recorded(self, back, state):
+        got = joined(self, back, state)
+        found.append(got[0] is not None)
+        return got
+
+    monkeypatch.setattr(_Planner, "_joined", recorded)
+    res = plan(p, spec.params, work_s=3.0)
+    assert res.success, res.failure
+    assert found == [True]  # the join ran once, and made the plan
+    check_plan(p, res, spec.params)
+    again = plan(p, spec.params, work_s=3.0)
+    assert np.array_equal(res.trace, again.trace) and np.array_equal(res.events, again.events)
+    monkeypatch.setattr(planner, "JOINED", False)
+    alone = plan(p, spec.params, work_s=3.0)
+    assert not alone.success and "reversed:" in alone.failure
 
 
 def test_the_search_takes_back_a_placement_that_walls_a_part_off(monkeypatch):

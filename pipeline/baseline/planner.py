@@ -43,6 +43,10 @@ where they happen, and taking it apart is easy: so next the reversed problem (th
 their goals to their starts) is planned the same way, greedy plan and search, and its plan is
 played backwards (``_Planner._reversed``; a tow or a walk run backwards is as collision-free as
 forwards). Its last move must leave the robot where it can walk to the robot's real start.
+Where the reversed greedy plan gets stuck, it is packing the last parts among their starts, the
+same dead end in the other direction; so that tail is planned forwards, from the starts to the
+state it reached, and played backwards to finish it (``_Planner._joined``, on JOIN_WORK_S of
+work), before the reversed problem's own search.
 Failing that, on the work left, a search from where the greedy plan stopped
 (``_Planner._search``): the greedy plan continued with looser rules
 (a part parked more often, parked on a goal still to be filled), then backtracking over the
@@ -128,6 +132,8 @@ GUARD_RESOLUTION = 1.0  # the grid of the pair peel (_pair_out): a guard, so coa
 GREEDY_WORK_S = 1.0  # seconds of work the greedy plan may take before the reversed plan runs (see solve)
 REVERSED = True  # plan the reversed problem when the greedy plan fails (see _reversed)
 REVERSED_SHARE = 1.0  # of the work left after the greedy plan, what the reversed plan may spend (the search: the rest)
+JOINED = True  # plan the reversed plan's tail forwards (see _joined)
+JOIN_WORK_S = 4.0  # seconds of work the join's forward plan may take (see _joined)
 
 
 
@@ -184,8 +190,9 @@ class _Planner:
 
     def __init__(self, problem: Problem, params: Params, resolution: float | None, n_angles: int, time_limit: float,
                  started: float | None = None, work_limit: float = math.inf, meter: work.Meter | None = None,
-                 home: np.ndarray | None = None):
+                 home: np.ndarray | None = None, join: bool = False):
         self.pb = problem
+        self.join = join  # the reversed problem's planner: plans its tail forwards (see _joined)
         self.params, self.resolution, self.n_angles = params, resolution, n_angles
         # the reversed problem's planner (see _reversed): its last move must leave the robot where
         # it can walk to ``home``, the forward problem's robot start
@@ -1445,6 +1452,11 @@ class _Planner:
             if found is not None:
                 return found, _End(Reason.ASSEMBLED)
             notes.append(f"reversed: {why}")
+        if self.join and moves:
+            found, why = self._joined(moves, state)
+            if found is not None:
+                return found, _End(Reason.ASSEMBLED)
+            notes.append(f"join: {why}")
         found, why = self._search(moves, state)
         if found is not None:
             return found, _End(Reason.ASSEMBLED)
@@ -1483,38 +1495,73 @@ class _Planner:
         problem = Problem(self.box, self.robot_radius, start, self.R, self.G, np.array(self.pb.starts),
                           f"{self.pb.name or 'problem'} reversed")
         rev = _Planner(problem, self.params, self.resolution, self.n_angles, self.time_limit, self.started,
-                       self.work_limit, self.meter, home=r0)
+                       self.work_limit, self.meter, home=r0, join=JOINED)
         rev.work_stop = min(rev.work_stop, self.meter.us + REVERSED_SHARE * (self.work_stop - self.meter.us))
         try:
             back, end = rev.solve()
         finally:
             self.other_evaluations += rev.evaluations
-        if end.reason != Reason.ASSEMBLED:  # how its greedy plan ended (without the survey), then its search
+        if end.reason != Reason.ASSEMBLED:  # how its greedy plan ended (without the survey), its join, its search
             head, _, search = end.failure.partition("; search: ")
-            return None, head.split(" (")[0] + (f", then no plan from its search ({search})" if search else "")
-        e = back[-1].tow[-1] + back[-1].offset
-        walk = None
-        for g in rev.grids:  # the walk from the robot's start to where the reversed plan ends
-            rev.grid = g
-            cost, node = rev._travel(rev._home_field(), e[None])
-            if math.isfinite(cost[0]):
-                walk = rev._travel_path(rev._home_field(), e, int(node[0]))
-                break
+            head, _, join = head.partition("; join: ")
+            return None, head.split(" (")[0] + (f", then {join}" if join else "") + \
+                (f", then no plan from its search ({search})" if search else "")
+        walk = rev._walk_home(back)
         if walk is None:
             return None, "no walk from the robot's start to the reversed plan's end"
-        moves = []
-        for j in range(len(back) - 1, -1, -1):
-            mv = back[j]
-            travel = walk if j == len(back) - 1 else back[j + 1].travel[::-1]
-            tow = mv.tow[::-1].copy()
-            moves.append(Move(mv.part, np.array(travel, dtype=np.float64), tow, mv.offset.copy(),
-                              buffer=not np.array_equal(tow[-1], self.G[mv.part])))
+        moves = _backwards(back, walk, self.G)
+        self._check(moves)
+        return moves, ""
+
+    def _joined(self, back: list[Move],
+                state: tuple[np.ndarray, np.ndarray, np.ndarray]) -> tuple[list[Move] | None, str]:
+        """The reversed problem's plan finished forwards: its greedy plan ``back`` took it to
+        ``state`` and got stuck. What is left is the hard part of the reversed problem, packing
+        the last parts among their starts, and packing is what a plan in the other direction
+        takes apart: so a forward plan from the starts to that state (the parts ``back`` left
+        where they are, the others to where it put them), its robot ending where it can walk to
+        where ``back`` left the robot, played backwards, finishes ``back``. On at most
+        JOIN_WORK_S of the work left; the reversed problem's search gets the rest.
+        """
+        P, r, _ = state
+        assert self.home is not None
+        problem = Problem(self.box, self.robot_radius, self.home, self.R, self.G, P.copy(),
+                          f"{self.pb.name} joined")
+        sub = _Planner(problem, self.params, self.resolution, self.n_angles, self.time_limit, self.started,
+                       self.work_limit, self.meter, home=r)
+        sub.work_stop = min(self.work_stop, self.meter.us + JOIN_WORK_S * 1e6)
+        try:
+            tail, end = sub.solve()
+        finally:
+            self.other_evaluations += sub.evaluations
+        if end.reason != Reason.ASSEMBLED:
+            why = f"in {JOIN_WORK_S:g} s of work" if sub.spent == "work" else f"({end.failure.split(' (')[0]})"
+            return None, f"no forward plan to its state {why}"
+        walk = sub._walk_home(tail)
+        if walk is None:
+            return None, "no walk between the two plans"
+        moves = back + _backwards(tail, walk, self.G)
+        self._check(moves)
+        return moves, ""
+
+    def _walk_home(self, moves: list[Move]) -> np.ndarray | None:
+        """The robot's walk from ``home`` to where ``moves`` leave it, every part placed (the
+        first walk of ``moves`` played backwards), or None."""
+        e = moves[-1].tow[-1] + moves[-1].offset
+        for g in self.grids:
+            self.grid = g
+            cost, node = self._travel(self._home_field(), e[None])
+            if math.isfinite(cost[0]):
+                return self._travel_path(self._home_field(), e, int(node[0]))
+        return None
+
+    def _check(self, moves: list[Move]) -> None:
+        """A plan made from plans played backwards still takes each part from where it is."""
         P = np.array(self.pb.starts, dtype=np.float64)
         for mv in moves:
-            assert np.array_equal(P[mv.part], mv.tow[0]), "a reversed move starts where its part is"
+            assert np.array_equal(P[mv.part], mv.tow[0]), "a move starts where its part is"
             P[mv.part] = mv.tow[-1]
-        assert not self.remaining(P), "the reversed plan assembles"
-        return moves, ""
+        assert not self.remaining(P), "the plan assembles"
 
     def _search(self, moves: list[Move],
                 state: tuple[np.ndarray, np.ndarray, np.ndarray]) -> tuple[list[Move] | None, str]:
@@ -1730,6 +1777,19 @@ class _Planner:
             else:
                 why = f"budget: time ({self.time_limit:g} s spent, parts {left} off goal)"
             return moves, _End(Reason.STEP_BUDGET, Cause.NONE, why), (P, r, self.buffered)
+
+
+def _backwards(moves: list[Move], walk: np.ndarray, goals: np.ndarray) -> list[Move]:
+    """``moves`` played from their end: each tow run backwards, each walk the next move's walk
+    backwards, the first ``walk`` (to where ``moves`` leave the robot). ``goals`` tell a parking."""
+    out = []
+    for j in range(len(moves) - 1, -1, -1):
+        mv = moves[j]
+        travel = walk if j == len(moves) - 1 else moves[j + 1].travel[::-1]
+        tow = mv.tow[::-1].copy()
+        out.append(Move(mv.part, np.array(travel, dtype=np.float64), tow, mv.offset.copy(),
+                        buffer=not np.array_equal(tow[-1], goals[mv.part])))
+    return out
 
 
 def _listed(parts: list[int]) -> str:
