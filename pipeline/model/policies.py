@@ -54,7 +54,8 @@ POLICIES: dict[str, Policy] = {
                "isolates the own-error cost.", {"method": "sequenced", "own_error": False, "switch_budget": 400}),
         Policy("planner", "The sequential planning baseline (pipeline.baseline): one part at a time along "
                "collision-free paths, ordered by a blocking graph, with buffer positions; when that greedy plan "
-               "fails, the problem planned backwards (goals to starts) and played in reverse, then a search.",
+               "fails, the problem planned backwards (goals to starts, a stuck tail planned forwards) and played "
+               "in reverse, then a search.",
                {"method": "planner"}),
     )
 }
