@@ -530,6 +530,15 @@ def test_compiled_grid_loops_match_their_numpy_definitions(seed):
     for p_ in (*a[:10], g.nodes[int(rng.integers(g.n))], np.array([-3.0, side + 1])):
         r_ = float(rng.choice([g.res, 1.5 * g.res, 3 * g.res, rng.uniform(0, 12)]))
         assert np.array_equal(g.near(p_, r_), g.near_numpy(p_, r_))
+    pts = np.vstack([a[:10], [[-3.0, side + 1]]])  # the batched query (Grid.reach's): one point's after another
+    idx, owner = kernels.near_nodes_many(g.xs, g.ys, g.box, g.res, pts, 3 * g.res)
+    each = [g.near_numpy(p_, 3 * g.res) for p_ in pts]
+    assert np.array_equal(idx, np.concatenate(each))
+    assert np.array_equal(owner, np.repeat(np.arange(len(pts)), [len(e) for e in each]))
+    from pipeline.baseline.planner import _meet
+    for _ in range(20):  # a shared label above 0, as np.intersect1d finds it
+        la, lb = rng.integers(0, 6, int(rng.integers(0, 8))), rng.integers(0, 6, int(rng.integers(0, 8)))
+        assert _meet(la, lb) == bool(np.intersect1d(la[la > 0], lb[lb > 0]).size)
     # the buffer search's masked argmin (ties: the first index; none finite: 0) and disk gaps
     d = np.where(rng.random(g.n + 1) < 0.3, np.inf, np.round(rng.uniform(0, 5, g.n + 1), 1))
     for m in (rng.random(g.n) < 0.5, np.zeros(g.n, dtype=bool), np.isinf(d[: g.n])):

@@ -96,3 +96,20 @@ def test_fast_peel_leaves_what_the_widest_first_peel_leaves():
         for spec in load_study(name).runs[::7]:
             _, left = goal_peel_order(spec.problem)
             assert np.array_equal(goal_peel_left(spec.problem), left), spec.run_id
+
+
+def test_has_contact_is_a_positive_contact_freedom():
+    """The planner's peel asks ``has_contact`` where it asked ``contact_freedom(...) > 0``: the same answer."""
+    from pipeline.model.feasibility import contact_freedom, has_contact
+
+    rng = np.random.default_rng(3)
+    box = np.array([0.0, 25.0, 0.0, 25.0])
+    seen = set()
+    for _ in range(300):  # crowded: about half the parts have no contact direction left
+        n = int(rng.integers(6, 25))
+        pos, radii = rng.uniform(1, 24, (n, 2)), rng.uniform(1, 3, n)
+        present = rng.random(n) < 0.8
+        args = (int(rng.integers(n)), pos, radii, present, box, float(rng.uniform(1, 4)), 0.0, 0.0, 0.01)
+        seen.add(has_contact(*args))
+        assert has_contact(*args) == (contact_freedom(*args) > 0.0)
+    assert seen == {True, False}

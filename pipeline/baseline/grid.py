@@ -284,9 +284,10 @@ class Grid:
         node and an exactly clear last leg, and that node (inf and -1 where none).
         """
         radius = radius if radius is not None else 3.0 * self.res
-        near = [self.near(p, radius) for p in points]
-        owner = np.repeat(np.arange(len(points)), [len(x) for x in near])
-        idx = np.concatenate(near) if near else np.empty(0, dtype=int)
+        work.charge(work.NEAR_POINT * len(points))
+        idx, owner = kernels.near_nodes_many(self.xs, self.ys, self.box, self.res,
+                                             np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 2),
+                                             float(radius))
         dist = search.dist[idx] if idx.size else np.empty(0)
         sel = free[idx] & np.isfinite(dist)
         owner, idx, dist = owner[sel], idx[sel], dist[sel]

@@ -34,27 +34,67 @@ def free_nodes(xs: np.ndarray, ys: np.ndarray, box: np.ndarray, res: float, offs
     for b in range(body_radii.size):
         ox, oy = offsets[b, 0], offsets[b, 1]
         inset = body_radii[b] + margin
+        # the walls' test, a row's and a column's, each evaluated once: xs and ys increase (and
+        # rounding keeps order), so the columns that pass are one run [i0, i1)
+        i0, i1 = nx, nx
+        for i in range(nx):
+            x = xs[i] + ox
+            if (x > box[0] + inset) and (x < box[1] - inset):
+                if i0 == nx:
+                    i0 = i
+                i1 = i + 1
         for j in range(ny):
             y = ys[j] + oy
-            row = (y > box[2] + inset) and (y < box[3] - inset)
-            for i in range(nx):
-                x = xs[i] + ox
-                if not (row and (x > box[0] + inset) and (x < box[1] - inset)):
-                    ok[j, i] = False
+            if (y > box[2] + inset) and (y < box[3] - inset):
+                ok[j, :i0] = False
+                ok[j, i1:] = False
+            else:
+                ok[j, :] = False
         for c in range(radii.size):
             reach = body_radii[b] + radii[c] + margin
             cx, cy = centres[c, 0] - ox, centres[c, 1] - oy
             i0, i1 = _span(cx - reach, cx + reach, box[0], res, nx)
             j0, j1 = _span(cy - reach, cy + reach, box[2], res, ny)
+            if i0 >= i1:
+                continue
             r2 = squares[b, c]
+            # a row's blocked nodes (the test below, node by node in the definition) are one run
+            # round the column nearest the centre, since (xs[i] - cx)**2 falls then rises, in
+            # floats too (rounding keeps order): find its ends from a guess, by the same test
+            m = min(max(int(math.floor((cx - box[0]) / res)), i0), i1 - 1)
+            while m + 1 < i1 and _sq(xs[m + 1] - cx) < _sq(xs[m] - cx):
+                m += 1
+            while m > i0 and _sq(xs[m - 1] - cx) < _sq(xs[m] - cx):
+                m -= 1
             for j in range(j0, j1):
                 dy = ys[j] - cy
                 dy2 = dy * dy
-                for i in range(i0, i1):
-                    dx = xs[i] - cx
-                    if not (dx * dx + dy2 > r2):
-                        ok[j, i] = False
+                if not _blocked(xs[m] - cx, dy2, r2):
+                    continue
+                w = math.sqrt(max(r2 - dy2, 0.0))
+                a = min(max(int(math.ceil((cx - w - box[0]) / res)), i0), m)
+                while a > i0 and _blocked(xs[a - 1] - cx, dy2, r2):
+                    a -= 1
+                while not _blocked(xs[a] - cx, dy2, r2):
+                    a += 1
+                e = min(max(int(math.floor((cx + w - box[0]) / res)) + 1, m + 1), i1)
+                while e < i1 and _blocked(xs[e] - cx, dy2, r2):
+                    e += 1
+                while not _blocked(xs[e - 1] - cx, dy2, r2):
+                    e -= 1
+                ok[j, a:e] = False
     return ok
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _sq(d: float) -> float:
+    return d * d
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _blocked(dx: float, dy2: float, r2: float) -> bool:
+    """``free_nodes``' test of one node against one disk, as the NumPy definition makes it."""
+    return not (dx * dx + dy2 > r2)
 
 
 @njit(cache=True, nogil=True)
@@ -74,6 +114,26 @@ def near_nodes(xs: np.ndarray, ys: np.ndarray, box: np.ndarray, res: float, px: 
                 out[k] = j * nx + i
                 k += 1
     return out[:k]
+
+
+@njit(cache=True, nogil=True)
+def near_nodes_many(xs: np.ndarray, ys: np.ndarray, box: np.ndarray, res: float, points: np.ndarray,
+                    radius: float) -> tuple[np.ndarray, np.ndarray]:
+    """``near_nodes`` for each point (M, 2) in one call: the indices one after the other, and
+    the point each came from."""
+    parts = [near_nodes(xs, ys, box, res, points[m, 0], points[m, 1], radius) for m in range(points.shape[0])]
+    total = 0
+    for p in parts:
+        total += p.size
+    idx = np.empty(total, dtype=np.int64)
+    owner = np.empty(total, dtype=np.int64)
+    k = 0
+    for m in range(len(parts)):
+        p = parts[m]
+        idx[k:k + p.size] = p
+        owner[k:k + p.size] = m
+        k += p.size
+    return idx, owner
 
 
 @njit(cache=True, nogil=True)

@@ -104,7 +104,7 @@ from scipy.sparse.csgraph import connected_components
 from pipeline.baseline import kernels, work
 from pipeline.baseline.geometry import Body, point_segment_distance, polyline_length, wall_gaps
 from pipeline.baseline.grid import Grid, Search, Visible, shortcut
-from pipeline.model.feasibility import contact_freedom, feasibility
+from pipeline.model.feasibility import feasibility, has_contact
 from pipeline.model.params import Params
 from pipeline.model.problem import Problem
 from pipeline.trajectory import REASONS, Cause, Mode, Reason, RunResult, Trace
@@ -467,7 +467,7 @@ class _Planner:
         succeed is not run (labelling costs a tenth of a search)."""
         lab = self.grid.components(free)
         end = lab[self.grid.near(dest, 3.0 * self.grid.res)]
-        return bool(np.intersect1d(lab[src], end[end > 0]).size)
+        return _meet(lab[src], end)
 
     def _reachable(self, f: _Field, i: int) -> bool:
         """Whether the robot's field reaches the grid ring around part i (cheap, approximate)."""
@@ -585,7 +585,7 @@ class _Planner:
             near = 3.0 * self.grid.res
             a = lab[self.grid.near(at, near)]
             b = lab[self.grid.near(self.G[i], near)]
-            self.connected[key] = bool(np.intersect1d(a[a > 0], b[b > 0]).size)
+            self.connected[key] = _meet(a, b)
         return self.connected[key]
 
     def _homeward(self, P: np.ndarray, k: int) -> np.ndarray:
@@ -621,7 +621,7 @@ class _Planner:
         near = 3.0 * self.grid.res
         a = lab[self.grid.near(P[i], near)]
         b = lab[self.grid.near(self.G[i], near)]
-        return bool(np.intersect1d(a[a > 0], b[b > 0]).size)
+        return _meet(a, b)
 
     # ------------------------------------------------------------------ order
 
@@ -654,25 +654,15 @@ class _Planner:
     def blockers(self, P: np.ndarray, j: int) -> list[int]:
         """Parts that may keep part j from its goal, most likely first."""
         reach = 2 * self.robot_radius
-        scored = []
-        for k in range(self.n):
-            if k == j:
-                continue
-            rad = self.R[k] + self.R[j]
-            dg = float(np.linalg.norm(P[k] - self.G[j]))
-            corr = float(point_segment_distance(P[k], P[j], self.G[j])[0, 0]) - rad
-            if dg < rad + self.eps:
-                cls = 0
-            elif dg < rad + reach:
-                cls = 1
-            elif corr < reach:
-                cls = 2
-            elif np.linalg.norm(P[k] - P[j]) < rad + reach:
-                cls = 3
-            else:
-                continue
-            scored.append((cls, dg, k))
-        return [k for _, _, k in sorted(scored)[:BLOCKERS_PER_PART]]
+        # every part at once, the same arithmetic as one at a time (a row's norm is its own)
+        rad = self.R + self.R[j]
+        dg = np.linalg.norm(P - self.G[j], axis=1)
+        corr = point_segment_distance(P, P[j], self.G[j])[:, 0] - rad
+        dp = np.linalg.norm(P - P[j], axis=1)
+        cls = np.select([dg < rad + self.eps, dg < rad + reach, corr < reach, dp < rad + reach], [0, 1, 2, 3], 4)
+        cls[j] = 4
+        scored = sorted((int(c), float(d), k) for k, (c, d) in enumerate(zip(cls.tolist(), dg.tolist())) if c < 4)
+        return [k for _, _, k in scored[:BLOCKERS_PER_PART]]
 
     def _node_dist(self, p: np.ndarray) -> np.ndarray:
         """Distance from every grid node to point p (cached: buffer masks ask for goals often)."""
@@ -994,7 +984,7 @@ class _Planner:
         d = np.full(len(c), np.inf)
         for i in rem:
             if i != k:
-                d = np.minimum(d, np.linalg.norm(c - self.G[i], axis=1) - self.R[k] - self.R[i])
+                d = np.minimum(d, self._node_dist(self.G[i]) - self.R[k] - self.R[i])
         levels = [d > 2 * self.robot_radius, d > self.eps]
         return [*levels, np.ones(len(c), dtype=bool)] if self.relaxed else levels  # the search: on a goal too
 
@@ -1254,8 +1244,8 @@ class _Planner:
             todo = np.flatnonzero(~placed).tolist()
             while todo:  # taking parts off only frees the others: peel all that can go at once
                 work.charge(work.CONTACT_FREEDOM * len(todo))
-                off = [i for i in todo if contact_freedom(i, self.G, self.R, present, self.box, self.robot_radius,
-                                                          0.0, 0.0, self.gap) > 0.0]
+                off = [i for i in todo if has_contact(i, self.G, self.R, present, self.box, self.robot_radius,
+                                                      0.0, 0.0, self.gap)]
                 if not off:
                     break
                 present[off] = False
@@ -1790,6 +1780,12 @@ def _backwards(moves: list[Move], walk: np.ndarray, goals: np.ndarray) -> list[M
         out.append(Move(mv.part, np.array(travel, dtype=np.float64), tow, mv.offset.copy(),
                         buffer=not np.array_equal(tow[-1], goals[mv.part])))
     return out
+
+
+def _meet(a: np.ndarray, b: np.ndarray) -> bool:
+    """Whether two arrays of component labels share one above 0 (a few dozen labels each: a
+    set is several times cheaper than ``np.intersect1d`` here)."""
+    return not {v for v in a.tolist() if v > 0}.isdisjoint(b.tolist())
 
 
 def _listed(parts: list[int]) -> str:

@@ -18,7 +18,19 @@ When code under a weight gets cheaper, its weight drops by the saving measured o
 machine, call for call on inputs recorded from the planner's own runs (2026-12-20: labelling
 compiled, ``kernels.label8``, 172 -> 42 us a grid and 529 -> 141 us a pair-peel stack, so LABEL
 254 -> 124 and PAIR_LABEL 1358 -> 970; the free mask's squared reaches cached, 10.8 us less a
-mask of 17 pairs on average, so MASK_PAIR 5.10 -> 4.46), so that the clock still tracks CPU time.
+mask of 17 pairs on average, so MASK_PAIR 5.10 -> 4.46; later on 2026-12-20: the free mask's walls tested
+a row and a column at a time and each disk's blocked nodes found as one run a row, 36.6 -> 12.0 us
+a mask of 15.1 pairs, so MASK_PAIR 4.46 -> 2.83; the peel's contact test exact without sampling
+the circle, 192 -> 159 us, so CONTACT_FREEDOM 430 -> 397), so that the clock still tracks CPU
+time. Savings in the Python between the counted operations (no weight of their own: vectorised
+blocker scores, cached node distances, set intersections, one batched node query in
+``Grid.reach``, counted apart as NEAR_POINT) scale every weight: the fill-0.20 slice planned with
+the old weights, so the very same operations, took 251 and 275 s of CPU against 327-359 s for
+the code before (2026-12-20, two and three runs, ``benchmarks/planner.md``), 0.70-0.84 of it;
+every weight was multiplied by 0.91, which with the two cuts above charges that slice about
+0.86 of its former work (by each weight's share of it): less than measured, so the clock errs
+towards counting too much. ``benchmarks/fit_work.py`` fits the weights afresh and says how well
+a set predicts a run's CPU time.
 
 Meters are per context (``contextvars``), so plans in concurrent threads count apart, and
 code outside ``metered`` charges nothing.
@@ -31,18 +43,19 @@ from collections.abc import Iterator
 from contextvars import ContextVar
 
 # microseconds of the reference machine per counted operation (see the module docstring)
-SEARCH_NODE = 0.205  # a node a grid search reaches (searches answered by the memo are free)
-LAYER_NODE = 0.474  # a node the layered search (the towing graph) reaches
-MASK_PAIR = 4.46  # a (body disk, obstacle) pair of a free mask computed
-LABEL = 124.0  # a component labelling of a grid computed
-PAIR_LABEL = 970.0  # the pair peel's labelling of its stack of grasp layers
-NEAR = 42.0  # a query of the grid nodes near a point
-CLEAR = 84.5  # a Body.clear call (a batch of swept segments)
-GAPS = 137.5  # a Body.gaps call
-CONTACT_FREEDOM = 430.0  # a contact-freedom test of the placement peel
-SPOT_POINT = 0.288  # a point of the open-spot gaps
-CUT_TEST = 450.0  # the Python of the planner's cut test (``_Planner._shut_in``), beyond the operations above
-TICK = 10.0  # a turn of the planner's loops (``_Planner._tick``)
+SEARCH_NODE = 0.187  # a node a grid search reaches (searches answered by the memo are free)
+LAYER_NODE = 0.431  # a node the layered search (the towing graph) reaches
+MASK_PAIR = 2.58  # a (body disk, obstacle) pair of a free mask computed
+LABEL = 112.8  # a component labelling of a grid computed
+PAIR_LABEL = 882.7  # the pair peel's labelling of its stack of grasp layers
+NEAR = 38.2  # a query of the grid nodes near a point
+NEAR_POINT = 38.2  # a point of a batched query of the grid nodes near points (``Grid.reach``)
+CLEAR = 76.9  # a Body.clear call (a batch of swept segments)
+GAPS = 125.1  # a Body.gaps call
+CONTACT_FREEDOM = 361.3  # a contact-freedom test of the placement peel
+SPOT_POINT = 0.262  # a point of the open-spot gaps
+CUT_TEST = 409.5  # the Python of the planner's cut test (``_Planner._shut_in``), beyond the operations above
+TICK = 9.10  # a turn of the planner's loops (``_Planner._tick``)
 
 
 class Meter:
