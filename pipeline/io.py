@@ -13,12 +13,14 @@ import os
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
-
-import pandas as pd
-import pyarrow as pa
-import pyarrow.parquet as pq
+from typing import TYPE_CHECKING
 
 from pipeline.errors import InputError
+
+if TYPE_CHECKING:  # imported where used: a local worker that writes no table never loads them
+    import pandas as pd
+    import pyarrow as pa
+    import pyarrow.parquet as pq
 
 PARTIAL_GLOB = ".*.tmp"  # the temporary names below, for clean_partial_files
 
@@ -53,6 +55,9 @@ def atomic_path(path: Path, suffix: str = ".tmp") -> Iterator[Path]:
 
 def write_parquet(df: pd.DataFrame, path: Path) -> None:
     """Write a table atomically (zstd; no pandas index)."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
     with atomic_path(path) as tmp:
         pq.write_table(pa.Table.from_pandas(df, preserve_index=False), tmp, compression="zstd")
 
@@ -70,6 +75,9 @@ class ParquetAppender:
         self.schema: pa.Schema | None = None
 
     def write(self, df: pd.DataFrame) -> None:
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+
         table = pa.Table.from_pandas(df, schema=self.schema, preserve_index=False)
         if self.writer is None:
             self.schema = table.schema
@@ -78,6 +86,8 @@ class ParquetAppender:
 
     def commit(self) -> None:
         if self.writer is None:
+            import pandas as pd
+
             self.write(pd.DataFrame())
         assert self.writer is not None
         self.writer.close()
@@ -110,6 +120,9 @@ def read_table(path: Path) -> pd.DataFrame:
     """Read a Parquet table, turning a missing or corrupt file into a one-line InputError."""
     if not path.exists():
         raise InputError(f"{path}: missing (run `disk-assembly simulate` first)")
+    import pandas as pd
+    import pyarrow as pa
+
     try:
         return pd.read_parquet(path)
     except (OSError, pa.ArrowException, ValueError) as exc:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import time
 
 import pytest
@@ -48,3 +49,40 @@ def test_batch_size_aims_at_the_target_and_keeps_every_worker_busy(runs, remaini
     for r in runs:
         s.observe(r)
     assert s.size(remaining, workers=2) == expected
+
+
+def test_a_script_without_a_main_guard_runs_its_study_once(tmp_path):
+    """Workers fork from a server, not from the script: multiprocessing would make each run the
+    script's ``__main__`` again, and a script with no ``if __name__ == "__main__"`` guard would
+    start its study again in every worker (pipeline.run.fork_server)."""
+    import subprocess
+    import sys
+
+    script = tmp_path / "unguarded.py"
+    script.write_text("from pipeline.run.executors import LocalExecutor\n"
+                      "print('started')\n"
+                      "print(sorted(r for _, r, _ in LocalExecutor(2).run(abs, [-1, -2, -3, -4])))\n")
+    r = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.splitlines() == ["started", "[1, 2, 3, 4]"]
+
+
+def test_a_run_of_a_policy_not_yet_warmed_is_warmed_before_its_clock_starts(tmp_path, monkeypatch):
+    """A local worker forks from a server that warmed only the reactive kernels: its first run of
+    another policy warms that policy's kernels first, outside the run's compute_s."""
+    from pipeline.model.study import load_study
+    from pipeline.run import runner
+
+    spec = load_study("hard", {"policy": "routed"}).runs[0]
+    spec = dataclasses.replace(spec, params=dataclasses.replace(spec.params, switch_budget=4))
+    key = (spec.params.method, spec.params.policy, spec.params.variant)
+    calls: list[str] = []
+    real_warm_up, real_solve = runner.warm_up, runner.solve
+    monkeypatch.setattr(runner, "WARMED", runner.WARMED - {key})
+    monkeypatch.setattr(runner, "warm_up", lambda runs=(): (calls.append("warm"), real_warm_up(runs))[1])
+    monkeypatch.setattr(runner, "solve", lambda *a, **k: (calls.append("solve"), real_solve(*a, **k))[1])
+    runner.execute_run((spec, runner.Outputs(tmp_path, states=False)))
+    assert calls[0] == "warm" and key in runner.WARMED
+    calls.clear()
+    runner.execute_run((spec, runner.Outputs(tmp_path, states=False)))
+    assert "warm" not in calls

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import functools
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Annotated, Any, TypeVar
 
 import typer
@@ -66,6 +66,40 @@ SetOpt = Annotated[list[str] | None, typer.Option(
     "--set", help="Override a parameter, KEY=VALUE (repeatable), e.g. --set k3=32.")]
 FreshOpt = Annotated[bool, typer.Option("--fresh", help="Discard earlier results in the output directory.")]
 QuietOpt = Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar or summary.")]
+
+
+def make_executor(kind: str, scheduler: str | None, jobs: int | None, runs: Sequence[Any], retries: int,
+                  batch: int | None = None, record: bool = False) -> Any:
+    """The executor the options ask for, started. Call it as soon as the runs are known and
+    before the heavy imports: a local pool's fork server then loads the kernels on another
+    core while this process goes on (``pipeline.run.warm_start``). Every Dask worker starts
+    with the kernels compiled for the methods and policies of ``runs``."""
+    from pipeline.run import executors
+
+    if batch is not None and kind != "dask":
+        raise InputError("--batch: only with --executor dask (the local pool streams run by run)")
+    initializer = None
+    if kind == "dask":
+        from pipeline.run.runner import warm_up, warm_up_runs
+
+        initializer = functools.partial(warm_up, warm_up_runs(runs))
+    return executors.make_executor(kind, scheduler, jobs, len(runs), retries, initializer=initializer, batch=batch,
+                                   preload=_preload(record))
+
+
+def start_local_pool(kind: str, jobs: int | None, record: bool = False) -> None:
+    """Start the local pool's fork server at once, before the study is built: it is the longest
+    part of a short command's start (``make_executor``). If the study turns out to be one run
+    (run inline), the server finishes its imports unused and exits with this process."""
+    if kind == "local" and jobs != 1:
+        from pipeline.run.executors import LocalExecutor
+
+        LocalExecutor(jobs, preload=_preload(record)).start()
+
+
+def _preload(record: bool) -> list[str]:
+    # the kernels, and rerun for recordings: imported once by the fork server, not by every worker
+    return ["pipeline.run.warm_start", *(["pipeline.sinks.recording"] if record else [])]
 
 
 def workers_share_output(executor: str, scheduler: str | None, shared_dir: bool) -> bool:

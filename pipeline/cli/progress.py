@@ -3,10 +3,9 @@
 from __future__ import annotations
 
 import contextlib
-import functools
 import signal
 import threading
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterator
 from typing import Any
 
 import typer
@@ -14,21 +13,9 @@ from rich.console import Console
 from rich.markup import escape
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
-from pipeline.errors import InputError
-from pipeline.model.study import RunSpec, Study
-from pipeline.run import executors
+from pipeline.model.study import Study
 from pipeline.run.executors import Executor
-from pipeline.run.runner import Outputs, StudyOutcome, run_study, warm_up, warm_up_runs
-
-
-def make_executor(kind: str, scheduler: str | None, jobs: int | None, runs: Sequence[RunSpec], retries: int,
-                  batch: int | None = None) -> Executor:
-    """The executor the options ask for; local work, and every Dask worker, starts with the
-    kernels compiled for the methods and policies of ``runs`` (warm_up)."""
-    if batch is not None and kind != "dask":
-        raise InputError("--batch: only with --executor dask (the local pool streams run by run)")
-    return executors.make_executor(kind, scheduler, jobs, len(runs), retries,
-                                   initializer=functools.partial(warm_up, warm_up_runs(runs)), batch=batch)
+from pipeline.run.runner import Outputs, StudyOutcome, run_study
 
 
 def run_with_progress(study: Study, outputs: Outputs, executor: Executor, *, fresh: bool, quiet: bool,

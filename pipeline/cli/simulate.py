@@ -18,9 +18,11 @@ from pipeline.cli.common import (
     SetOpt,
     SharedDirOpt,
     err,
+    make_executor,
     mean_std,
     out,
     overrides,
+    start_local_pool,
     user_errors,
     workers_share_output,
 )
@@ -78,9 +80,11 @@ def simulate(
     runs reused from an earlier call are not simulated again, so they are not sent (use --fresh,
     or `disk-assembly view`). Servers listen on 127.0.0.1 unless --bind says otherwise.
     """
-    from pipeline.cli.progress import make_executor, run_with_progress
+    if spawn + serve_web + (connect is not None) > 1:
+        raise InputError("--spawn, --connect and --serve-web: choose one")
+    streamed = spawn or serve_web or connect is not None
+    start_local_pool(executor, jobs, record or streamed)
     from pipeline.model.study import load_study, problem_study
-    from pipeline.run.runner import Outputs
 
     changes = overrides(sets)
     if policy is not None:
@@ -90,21 +94,26 @@ def simulate(
     if not st.runs:
         raise InputError("no runs selected")
     target = out_dir or Path("runs") / st.name
-    if spawn + serve_web + (connect is not None) > 1:
-        raise InputError("--spawn, --connect and --serve-web: choose one")
+    ex = make_executor(executor, scheduler, jobs, st.runs, retries, batch, record=record or streamed)
+    # after the workers' fork server is started: these imports (pandas above all, for the
+    # tables) take this process's time while the server loads the kernels on another core
+    import pandas  # noqa: F401
+    import pyarrow.parquet  # noqa: F401
+
+    from pipeline.cli.progress import run_with_progress
+    from pipeline.run.runner import Outputs
+
     server = live = None
-    if record or spawn or serve_web or connect is not None:
-        # imported before the workers fork, so they do not each import rerun
+    if streamed:
         from pipeline.sinks import viewers
 
         if connect is not None:
             live = viewers.check_viewer(connect)
-        elif spawn or serve_web:
+        else:
             server, live = viewers.start_viewer(web=serve_web, bind=bind, port=port, web_port=web_port)
             if serve_web:
                 err.print(f"web viewer: {viewers.web_viewer_url(live, web_port)}", highlight=False,
                           soft_wrap=True)
-    ex = make_executor(executor, scheduler, jobs, st.runs, retries, batch)
     outputs = Outputs(target, states=states, record=record, live=live,
                       shared=workers_share_output(executor, scheduler, shared_dir))
     result = run_with_progress(st, outputs, ex, fresh=fresh, quiet=quiet, err=err)

@@ -17,8 +17,10 @@ from pipeline.cli.common import (
     SchedulerOpt,
     SharedDirOpt,
     err,
+    make_executor,
     out,
     overrides,
+    start_local_pool,
     user_errors,
     workers_share_output,
 )
@@ -51,13 +53,12 @@ def sweep(
     The states tables and recordings are off by default (sweeps are large); use --states and
     --record to keep them, e.g. to replay a policy and the planner side by side.
     """
-    from pipeline.cli.progress import make_executor, run_with_progress
+    if sweep_file is not None and grid:
+        raise InputError("--file and --grid: give one or the other")
+    start_local_pool(executor, jobs, record)
     from pipeline.model.sweep import load_sweep, parse_grid_option, sweep_study
-    from pipeline.run.runner import Outputs
 
     if sweep_file is not None:
-        if grid:
-            raise InputError("--file and --grid: give one or the other")
         st = load_sweep(sweep_file)
     else:
         parsed: dict = {}
@@ -68,9 +69,15 @@ def sweep(
             parsed[key] = values
         st = sweep_study(study, parsed, seeds, overrides(sets))
     target = out_dir or Path("runs") / st.name
-    ex = make_executor(executor, scheduler, jobs, st.runs, retries, batch)
-    if record:
-        from pipeline.sinks import recording  # noqa: F401 - imported before the workers fork
+    ex = make_executor(executor, scheduler, jobs, st.runs, retries, batch, record=record)
+    # after the workers' fork server is started: these imports (pandas above all, for the
+    # tables) take this process's time while the server loads the kernels on another core
+    import pandas  # noqa: F401
+    import pyarrow.parquet  # noqa: F401
+
+    from pipeline.cli.progress import run_with_progress
+    from pipeline.run.runner import Outputs
+
     outputs = Outputs(target, states=states, record=record,
                       shared=workers_share_output(executor, scheduler, shared_dir))
     result = run_with_progress(st, outputs, ex, fresh=fresh, quiet=quiet, err=err)

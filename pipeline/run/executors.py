@@ -13,7 +13,7 @@ import multiprocessing as mp
 import os
 import signal
 import time
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from typing import Any, Protocol
@@ -38,6 +38,12 @@ def default_jobs() -> int:
 def _ignore_sigint() -> None:
     # Ctrl-C goes to the whole process group: let the parent alone decide what stops.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def _start_worker(initializer: Callable[[], None] | None) -> None:
+    _ignore_sigint()
+    if initializer is not None:
+        initializer()
 
 
 def _interrupted(exc: BaseException | None) -> bool:
@@ -82,28 +88,51 @@ def _run_batch(fn: Callable[[Any], Any], batch: list[Any]) -> list[tuple[Any, Ba
 class LocalExecutor:
     """A process pool over the local cores.
 
-    Workers are forked after the parent has loaded the compiled kernels, so they start with
-    the machine code in memory instead of each loading numba's cache. Runs go to the workers
-    in small batches (about ``target_s`` of work a task, sized from the run times measured so
-    far): a task costs the parent a few hundred microseconds of pickling and waking up, which
-    on 20 ms runs is several per cent of a core. At most ``2 * jobs`` tasks are in flight, so
-    an interrupted study has little work in the air.
+    Workers are forked from multiprocessing's fork server, which starts when this executor
+    does (``start``, best called as early as the command can) and imports ``preload`` first:
+    the CLI's list makes it load the compiled kernels (:mod:`pipeline.run.warm_start`). The
+    server boots on another core while this process is still building its study, and every
+    worker starts as a copy of it, with numba's machine code in memory; a parent that forked
+    its workers itself had to load the kernels first, on the only busy core, before any run
+    could start (about a second of every command; ``benchmarks/scale.md``). The server is one
+    per process: the first executor's ``preload`` is the one it keeps. ``initializer`` runs
+    in every worker before its first task. Where there is no fork server (Windows), workers
+    are spawned.
+
+    Runs go to the workers in small batches (about ``target_s`` of work a task, sized from the
+    run times measured so far): a task costs the parent a few hundred microseconds of pickling
+    and waking up, which on 20 ms runs is several per cent of a core. At most ``2 * jobs``
+    tasks are in flight, so an interrupted study has little work in the air.
     """
 
     def __init__(self, jobs: int | None = None, initializer: Callable[[], None] | None = None,
-                 target_s: float = 0.1):
+                 target_s: float = 0.1, preload: Sequence[str] = ()):
         self.jobs = jobs or default_jobs()
         self.initializer = initializer
         self.target_s = target_s
+        self.preload = tuple(preload)
+        self._ctx: Any = None
+
+    def start(self) -> LocalExecutor:
+        """Start the fork server now (it imports ``preload`` while the caller goes on)."""
+        if self._ctx is None:
+            if "forkserver" in mp.get_all_start_methods():
+                from multiprocessing import forkserver
+
+                self._ctx = mp.get_context("forkserver")
+                self._ctx.set_forkserver_preload(["pipeline.run.fork_server", *self.preload])
+                forkserver.ensure_running()
+            else:  # pragma: no cover - Windows
+                self._ctx = mp.get_context("spawn")
+        return self
 
     def run(self, fn, items):
         from collections import deque
 
         todo = deque(items)
-        if self.initializer is not None:
-            self.initializer()
-        ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
-        pool = ProcessPoolExecutor(max_workers=self.jobs, mp_context=ctx, initializer=_ignore_sigint)
+        self.start()
+        pool = ProcessPoolExecutor(max_workers=self.jobs, mp_context=self._ctx, initializer=_start_worker,
+                                   initargs=(self.initializer,))
         sizer = BatchSizer(self.target_s)
         pending: dict[Future, list[Any]] = {}
 
@@ -343,12 +372,12 @@ EXECUTORS = ("local", "dask")
 
 def make_executor(kind: str, scheduler: str | None = None, jobs: int | None = None, n_runs: int = 2,
                   retries: int = 3, initializer: Callable[[], None] | None = None,
-                  batch: int | None = None) -> Executor:
-    """The executor a command line asks for (``local`` runs one run inline).
+                  batch: int | None = None, preload: Sequence[str] = ()) -> Executor:
+    """The executor a command line asks for (``local`` runs one run inline), already started.
 
-    ``initializer`` runs once in this process before local work starts (the runner's kernel
-    warm-up: forked workers then start with the compiled code in memory), or once on every
-    Dask worker before its first task.
+    ``initializer`` runs once before work starts: in this process (one run inline), in every
+    local worker, or on every Dask worker before its first task. ``preload``: the modules
+    the local pool's fork server imports (see ``LocalExecutor``).
     """
     if kind not in EXECUTORS:
         raise InputError(f"--executor {kind}: expected one of {', '.join(EXECUTORS)}")
@@ -360,4 +389,4 @@ def make_executor(kind: str, scheduler: str | None = None, jobs: int | None = No
         if initializer is not None:
             initializer()
         return InlineExecutor()
-    return LocalExecutor(jobs, initializer)
+    return LocalExecutor(jobs, initializer, preload=preload).start()

@@ -30,9 +30,7 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
-
-import pandas as pd
+from typing import TYPE_CHECKING, Any
 
 from pipeline import io
 from pipeline.errors import InputError
@@ -42,6 +40,9 @@ from pipeline.run.executors import Executor, InlineExecutor
 from pipeline.run.lock import writer_lock
 from pipeline.sinks import tables
 from pipeline.solve import solve
+
+if TYPE_CHECKING:  # pandas is imported where the tables are built: a worker that returns rows never loads it
+    import pandas as pd
 
 FORMAT_VERSION = 1
 
@@ -82,6 +83,7 @@ class StudyOutcome:
 
 
 WARMED: set[tuple[str, str, str]] = set()  # the (method, policy, variant) this process has warmed up
+REACTIVE = (("reactive", "corrected", "corrected"), ("reactive", "corrected", "printed"))
 
 
 def warm_up(runs: Sequence[RunSpec] = ()) -> None:
@@ -91,17 +93,19 @@ def warm_up(runs: Sequence[RunSpec] = ()) -> None:
     method and policy in them is also started, cut short (two switches; a planner run a tenth
     of a second of work): a policy or method can call the kernels with other argument types,
     which numba compiles anew, and on a fresh checkout that took a minute inside the first
-    timed run of each worker (the hard benchmark's ``compute_s``, 2026-12-20)."""
-    import numpy as np
+    timed run of each worker (the hard benchmark's ``compute_s``, 2026-12-20). Whatever this
+    process has warmed already is not warmed again."""
+    if not WARMED.issuperset(REACTIVE):
+        import numpy as np
 
-    from pipeline.model.params import Params
-    from pipeline.model.problem import Problem
+        from pipeline.model.params import Params
+        from pipeline.model.problem import Problem
 
-    prob = Problem(np.array([0, 20, 0, 20.0]), 1.0, np.array([3.0, 17.0]), np.array([1.0]),
-                   np.array([[10.0, 10.0]]), np.array([[12.0, 10.0]]))
-    solve(prob, Params(switch_budget=2))
-    solve(prob, Params(switch_budget=2, variant="printed"))
-    WARMED.update({("reactive", "corrected", "corrected"), ("reactive", "corrected", "printed")})
+        prob = Problem(np.array([0, 20, 0, 20.0]), 1.0, np.array([3.0, 17.0]), np.array([1.0]),
+                       np.array([[10.0, 10.0]]), np.array([[12.0, 10.0]]))
+        solve(prob, Params(switch_budget=2))
+        solve(prob, Params(switch_budget=2, variant="printed"))
+        WARMED.update(REACTIVE)
     for spec in warm_up_runs(runs):
         key = (spec.params.method, spec.params.policy, spec.params.variant)
         if key not in WARMED:
@@ -125,6 +129,8 @@ def execute_run(task: tuple[RunSpec, Outputs]) -> dict[str, Any]:
     under ``"files"`` (relative path -> content), for the client to write.
     """
     spec, out = task
+    if (spec.params.method, spec.params.policy, spec.params.variant) not in WARMED:
+        warm_up([spec])  # before the clock starts: a worker's first run of a policy
     if not out.shared and (out.states or out.record):  # no files, no scratch (~0.1 ms a run on Dask)
         with tempfile.TemporaryDirectory(prefix="disk-assembly-") as scratch:
             rec = execute_run((spec, dataclasses.replace(out, directory=Path(scratch), shared=True)))
@@ -278,14 +284,16 @@ def _chunks(order: list[str], checkpoints: Checkpoints) -> list[list[str]]:
 
 def _table_chunk(records: list[dict[str, Any]]) -> dict[str, pd.DataFrame]:
     """The four tables' rows of some runs, in bulk: one DataFrame per table, not per run."""
+    import pandas as pd
+
     def concat(key: str) -> pd.DataFrame:
         cols = list(records[0][key]) if records else []
         return pd.DataFrame({c: list(itertools.chain.from_iterable(r[key][c] for r in records)) for c in cols})
 
     events = concat("events")
     if len(events):
-        for c, dtype in (("from_mode", tables.MODE_TYPE), ("to_mode", tables.MODE_TYPE),
-                         ("reason", tables.REASON_TYPE), ("cause", tables.CAUSE_TYPE)):
+        for c, kind in (("from_mode", "mode"), ("to_mode", "mode"), ("reason", "reason"), ("cause", "cause")):
+            dtype = tables.category(kind)
             events[c] = events[c].astype(dtype)
     return {
         "runs": pd.DataFrame([r["run"] for r in records]),
@@ -304,6 +312,8 @@ def build_tables(study: Study, out: Outputs, finished: set[str], checkpoints: Ch
     either way, so resumed and uninterrupted studies give the same tables) and written
     a chunk at a time (``_chunks``); the runs table is returned whole (one row a run).
     """
+    import pandas as pd
+
     order = [s.run_id for s in study.runs if s.run_id in finished]
     names = ("runs", "bodies", "events", "timings")
     writers = {name: io.ParquetAppender(out.directory / f"{name}.parquet") for name in names}

@@ -14,19 +14,26 @@ table under its final name.
 
 from __future__ import annotations
 
-from typing import NamedTuple
+import functools
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
-import pandas as pd
 
 from pipeline.model.feasibility import Verdict, feasibility
 from pipeline.model.generator import goal_density, workspace_fill
 from pipeline.model.study import RunSpec
 from pipeline.trajectory import CAUSES, MODES, REASONS, RunResult, event_columns, failure_reason, state_columns
 
-MODE_TYPE = pd.CategoricalDtype(list(MODES))
-REASON_TYPE = pd.CategoricalDtype(list(REASONS))
-CAUSE_TYPE = pd.CategoricalDtype(list(CAUSES))
+if TYPE_CHECKING:  # pandas is imported where a frame is built: a worker that returns rows never loads it
+    import pandas as pd
+
+
+@functools.cache
+def category(name: str) -> pd.CategoricalDtype:
+    """The categorical type of an events or states column (``mode``, ``reason``, ``cause``)."""
+    import pandas as pd
+
+    return pd.CategoricalDtype(list({"mode": MODES, "reason": REASONS, "cause": CAUSES}[name]))
 
 
 def run_row(spec: RunSpec, res: RunResult) -> dict:
@@ -113,6 +120,8 @@ def _instance(spec: RunSpec) -> _Instance:
 
 
 def bodies_frame(spec: RunSpec) -> pd.DataFrame:
+    import pandas as pd
+
     p = spec.problem
     n = p.n_parts
     return pd.DataFrame({
@@ -162,24 +171,28 @@ def events_record(spec: RunSpec, res: RunResult) -> dict[str, list]:
 
 
 def events_frame(spec: RunSpec, res: RunResult) -> pd.DataFrame:
+    import pandas as pd
+
     ev = event_columns(res.events)
     return pd.DataFrame({
         "run_id": spec.run_id,
         "step": ev["step"].astype(np.int64),
         "t": ev["t"],
-        "from_mode": pd.Categorical.from_codes(ev["from_mode"].astype(int), dtype=MODE_TYPE),
-        "to_mode": pd.Categorical.from_codes(ev["to_mode"].astype(int), dtype=MODE_TYPE),
+        "from_mode": pd.Categorical.from_codes(ev["from_mode"].astype(int), dtype=category("mode")),
+        "to_mode": pd.Categorical.from_codes(ev["to_mode"].astype(int), dtype=category("mode")),
         "part": ev["part"].astype(np.int64),
-        "reason": pd.Categorical.from_codes(ev["reason"].astype(int), dtype=REASON_TYPE),
-        "cause": pd.Categorical.from_codes(ev["cause"].astype(int), dtype=CAUSE_TYPE),
+        "reason": pd.Categorical.from_codes(ev["reason"].astype(int), dtype=category("reason")),
+        "cause": pd.Categorical.from_codes(ev["cause"].astype(int), dtype=category("cause")),
     })
 
 
 def states_frame(spec: RunSpec, res: RunResult) -> pd.DataFrame:
+    import pandas as pd
+
     cols = state_columns(spec.problem.n_parts)
     df = pd.DataFrame(res.trace, columns=cols[1:])
     df.insert(0, "run_id", spec.run_id)
     df["step"] = df["step"].astype(np.int64)
-    df["mode"] = pd.Categorical.from_codes(res.states.mode.astype(int), dtype=MODE_TYPE)
+    df["mode"] = pd.Categorical.from_codes(res.states.mode.astype(int), dtype=category("mode"))
     df["active_part"] = df["active_part"].astype(np.int64)
     return df

@@ -1,8 +1,10 @@
 """Viewers: the Rerun viewer and web-viewer servers this project starts, and opening recordings.
 
-This module does not import rerun (nor modules that do) at the top: ``simulate`` imports it
-before its worker processes fork, and a parent holding rerun's runtime when it forks crashed
-on Ctrl-C (exit -11 instead of 130, tests/test_resume.py).
+This module does not import rerun (nor modules that do) at the top: a parent that held
+rerun's runtime when it forked its workers crashed on Ctrl-C (exit -11 instead of 130,
+tests/test_resume.py). The local pool's workers now fork from a server process instead
+(``pipeline.run.executors.LocalExecutor``), but commands that only check a viewer still
+should not pay for importing rerun.
 
 The viewer is the `rerun` binary shipped in the rerun-sdk wheel. We start it ourselves,
 rather than with rr.spawn, so its server listens on the address we choose (the binary's
@@ -226,7 +228,7 @@ def resolve_recording(target: Path, run_id: str | None = None, *, fresh: bool = 
             raise InputError(f"{path}: missing; make it with `disk-assembly log {study_dir} --run {rid}`")
     check_recording(path)
     if fresh:
-        from pipeline.sinks.logstage import check_fresh  # not at the top: no rerun in a parent about to fork
+        from pipeline.sinks.logstage import check_fresh  # not at the top: rerun only when needed
 
         check_fresh(path)
     return path
