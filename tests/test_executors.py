@@ -86,3 +86,29 @@ def test_a_run_of_a_policy_not_yet_warmed_is_warmed_before_its_clock_starts(tmp_
     calls.clear()
     runner.execute_run((spec, runner.Outputs(tmp_path, states=False)))
     assert "warm" not in calls
+
+
+@pytest.mark.parametrize(("argv", "started"), [
+    (["sweep", "--study", "paper"], [False]),
+    (["simulate"], [True]),
+    (["simulate", "--no-record"], [False]),
+    (["simulate", "--no-record", "--connect", "rerun+http://127.0.0.1:9876/proxy"], [True]),
+    (["sweep", "--record", "-j", "2"], [True]),
+    (["simulate", "-e", "dask"], []),
+    (["sweep", "--executor=dask"], []),
+    (["sweep", "-edask"], []),
+    (["sweep", "-j1"], []),
+    (["simulate", "--jobs", "1"], []),
+    (["sweep", "--help"], []),
+    (["analyse", "runs/paper"], []),
+    ([], []),
+])
+def test_the_fork_server_is_started_from_the_raw_arguments_only_for_a_local_pool(monkeypatch, argv, started):
+    """The early start is a guess from the raw command line (before typer parses it); it must not
+    start a pool for Dask, for one job, for --help or for a command that runs no study."""
+    from pipeline.cli import common
+
+    calls: list[bool] = []
+    monkeypatch.setattr(common, "start_local_pool", lambda kind, jobs, record=False: calls.append(record))
+    common.start_local_pool_early(argv)
+    assert calls == started

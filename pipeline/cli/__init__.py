@@ -44,6 +44,9 @@ def main() -> None:  # pragma: no cover - the console script
     profiler or a tracer (cProfile, coverage, a debugger) the exit is the normal one, so that
     they can write their results.
     """
+    from pipeline.cli.common import start_local_pool_early
+
+    start_local_pool_early(sys.argv[1:])
     if sys.getprofile() is not None or sys.gettrace() is not None:
         app()
         return

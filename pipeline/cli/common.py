@@ -97,6 +97,30 @@ def start_local_pool(kind: str, jobs: int | None, record: bool = False) -> None:
         LocalExecutor(jobs, preload=_preload(record)).start()
 
 
+def start_local_pool_early(argv: list[str]) -> None:
+    """``start_local_pool`` from the raw arguments, before typer parses them (a quarter of a
+    second, most of it typer importing pydantic): the fork server, the longest part of a short
+    command's start, then boots beside it. A hint only: if it guesses wrong, the command starts
+    the server itself (``make_executor``), or the unused server finishes its imports and exits
+    with this process."""
+    if not argv or argv[0] not in ("simulate", "sweep") or {"--help", "--version"} & set(argv):
+        return
+    value: dict[str, str] = {}
+    for i, a in enumerate(argv):
+        for long, short in (("--executor", "-e"), ("--jobs", "-j")):
+            if a in (long, short) and i + 1 < len(argv):
+                value[long] = argv[i + 1]
+            elif a.startswith(long + "="):
+                value[long] = a[len(long) + 1:]
+            elif a.startswith(short) and len(a) > 2 and not a.startswith("--"):
+                value[long] = a[2:]
+    if value.get("--executor", "local") != "local" or value.get("--jobs") == "1":
+        return
+    streamed = bool({"--spawn", "--serve-web", "--connect"} & {a.split("=")[0] for a in argv})
+    record = "--no-record" not in argv if argv[0] == "simulate" else "--record" in argv
+    start_local_pool("local", None, record or streamed)
+
+
 def _preload(record: bool) -> list[str]:
     # the kernels, and rerun for recordings: imported once by the fork server, not by every worker
     return ["pipeline.run.warm_start", *(["pipeline.sinks.recording"] if record else [])]
