@@ -139,14 +139,16 @@ def bodies_record(spec: RunSpec) -> dict[str, list]:
     """``bodies_frame`` as plain lists (what a run's checkpoint holds): no pandas per run."""
     p = spec.problem
     n = p.n_parts
-    return {
+    robot = np.asarray(p.robot_start, dtype=float).tolist()
+    starts, goals = np.asarray(p.starts, dtype=float).T.tolist(), np.asarray(p.goals, dtype=float).T.tolist()
+    return {  # lists joined, not np.r_ (a fifth of a millisecond a run): the same floats
         "run_id": [spec.run_id] * (n + 1),
         "body": ["robot"] + [f"part{i}" for i in range(n)],
-        "radius": np.r_[p.robot_radius, p.radii].tolist(),
-        "start_x": np.r_[p.robot_start[0], p.starts[:, 0]].tolist(),
-        "start_y": np.r_[p.robot_start[1], p.starts[:, 1]].tolist(),
-        "goal_x": np.r_[np.nan, p.goals[:, 0]].tolist(),
-        "goal_y": np.r_[np.nan, p.goals[:, 1]].tolist(),
+        "radius": [float(p.robot_radius), *np.asarray(p.radii, dtype=float).tolist()],
+        "start_x": [robot[0], *starts[0]],
+        "start_y": [robot[1], *starts[1]],
+        "goal_x": [float("nan"), *goals[0]],
+        "goal_y": [float("nan"), *goals[1]],
     }
 
 
