@@ -132,6 +132,9 @@ def main() -> None:
             one = min(wall(["simulate", "--study", "paper", "--run", "a-00", "--no-states", "--no-record", "-q",
                             "--out", str(tmp / f"one{k}")]) for k in range(3))
             print(f"a one-run study: {one:.2f} s (the fixed cost of a command)")
+            two = min(wall(["simulate", "--study", "paper", "--run", "a-00", "--run", "b-00", "--no-states",
+                            "--no-record", "-q", "--out", str(tmp / f"two{k}")]) for k in range(3))
+            print(f"a two-run study: {two:.2f} s (the fixed cost of a command on the local pool)")
             k3_16 = "k3=" + ",".join(str(v) for v in range(16, 64, 3))  # 16 values: 2400 runs
             out = tmp / "local2400"
             w2400 = wall([*SWEEP_600[:3], "--grid", k3_16, *SWEEP_600[5:], "--out", str(out)])
@@ -151,9 +154,11 @@ def main() -> None:
                       f"| Dask, running cluster (2 workers x 1 thread) | {dw:.2f} s | | | {dw / lw:.2f} |", "",
                       f"- Three rounds, each the local pool then Dask (the cluster stopped while the local pool runs); "
                       f"Dask against the local pool round by round: {', '.join(rounds)}.",
-                      f"- The fixed cost of a command (a one-run study, `simulate --run a-00`, best of 3): {one:.2f} s.",
-                      f"- Were that cost paid before the runs and nothing else beside them, this sweep's efficiency "
-                      f"could reach {lc / (cores * (one + lc / cores)):.2f} at most "
+                      f"- The fixed cost of a command (best of 3): {one:.2f} s for a one-run study (`simulate --run "
+                      f"a-00`, run in the command's own process), {two:.2f} s for a two-run study (`--run a-00 --run "
+                      "b-00`, on the local pool: its fork server and two workers).",
+                      f"- Were the pool's fixed cost paid before the runs and nothing else beside them, this sweep's "
+                      f"efficiency could reach {lc / (cores * (two + lc / cores)):.2f} at most "
                       "(sum of compute_s / (cores x (fixed cost + sum of compute_s / cores))).",
                       f"- The same sweep over 16 k3 values (2400 runs) on the local pool: {w2400:.2f} s wall, "
                       f"{c2400:.2f} s compute, efficiency {eff2400:.2f}.", ""]
@@ -240,6 +245,9 @@ def main() -> None:
               "sweep 8.73 s on the local pool (efficiency 0.64) and 9.08 s on Dask (1.04x; rounds 1.04, 1.04, 1.09), a "
               "one-run study 2.26 s. Four minutes later the run above gave 1.14x: one round's ratio moves by more than "
               "any of today's changes.",
+              "- 2026-12-20 17:08 (`--skip-big`, in rounds; before the fork server, d8310a4): `--help` 0.394 s, the "
+              "600-run sweep 6.85 s on the local pool (efficiency 0.64) and 7.77 s on Dask (1.14x; rounds 1.35, 1.15, "
+              "1.10), a one-run study 1.42 s, the 2400-run sweep's efficiency 0.76.",
               ""]
     (HERE / "scale.md").write_text("\n".join(lines) + "\n")
     print(f"written {HERE / 'scale.md'}")
