@@ -373,7 +373,8 @@ EXECUTORS = ("local", "dask")
 def make_executor(kind: str, scheduler: str | None = None, jobs: int | None = None, n_runs: int = 2,
                   retries: int = 3, initializer: Callable[[], None] | None = None,
                   batch: int | None = None, preload: Sequence[str] = ()) -> Executor:
-    """The executor a command line asks for (``local`` runs one run inline), already started.
+    """The executor a command line asks for, already started (``local`` with one job, or one run
+    and no ``preload``, runs inline).
 
     ``initializer`` runs once before work starts: in this process (one run inline), in every
     local worker, or on every Dask worker before its first task. ``preload``: the modules
@@ -385,8 +386,10 @@ def make_executor(kind: str, scheduler: str | None = None, jobs: int | None = No
         raise InputError("--scheduler: only with --executor dask")
     if kind == "dask":
         return DaskExecutor(scheduler, jobs, retries, batch=batch, initializer=initializer)
-    if n_runs <= 1 or jobs == 1:
+    if jobs == 1 or (n_runs <= 1 and not preload):
         if initializer is not None:
             initializer()
         return InlineExecutor()
-    return LocalExecutor(jobs, initializer, preload=preload).start()
+    # one run, too, goes to a worker when a fork server warms one up: the warm-up then runs
+    # beside this process's own start instead of after it (1.30 s a command, against 1.61 s inline)
+    return LocalExecutor(min(jobs or default_jobs(), max(1, n_runs)), initializer, preload=preload).start()
