@@ -248,6 +248,10 @@ def main() -> None:
               "- 2026-12-20 17:08 (`--skip-big`, in rounds; before the fork server, d8310a4): `--help` 0.394 s, the "
               "600-run sweep 6.85 s on the local pool (efficiency 0.64) and 7.77 s on Dask (1.14x; rounds 1.35, 1.15, "
               "1.10), a one-run study 1.42 s, the 2400-run sweep's efficiency 0.76.",
+              "- 2026-12-20 22:33 (`--skip-big`, in rounds; the fork server, before a one-run study went to it, "
+              "268b5bd): `--help` 0.242 s, the 600-run sweep 6.30 s on the local pool (efficiency 0.65) and 7.27 s on "
+              "Dask (1.15x; rounds 1.08, 1.27, 1.13), a one-run study 1.61 s, a two-run study 1.30 s, the 2400-run "
+              "sweep's efficiency 0.79.",
               ""]
     (HERE / "scale.md").write_text("\n".join(lines) + "\n")
     print(f"written {HERE / 'scale.md'}")
