@@ -252,6 +252,10 @@ def main() -> None:
               "268b5bd): `--help` 0.242 s, the 600-run sweep 6.30 s on the local pool (efficiency 0.65) and 7.27 s on "
               "Dask (1.15x; rounds 1.08, 1.27, 1.13), a one-run study 1.61 s, a two-run study 1.30 s, the 2400-run "
               "sweep's efficiency 0.79.",
+              "- 2026-12-21 10:36 (`--skip-big`, in rounds, the code of the full run above, twenty minutes before it): "
+              "`--help` 0.262 s, the 600-run sweep 5.48 s on the local pool (efficiency 0.67) and 6.46 s on Dask "
+              "(1.18x; rounds 1.27, 1.18, 1.24), a one-run study 1.17 s, a two-run study 1.33 s, the 2400-run sweep's "
+              "efficiency 0.80.",
               ""]
     (HERE / "scale.md").write_text("\n".join(lines) + "\n")
     print(f"written {HERE / 'scale.md'}")
