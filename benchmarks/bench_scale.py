@@ -7,9 +7,11 @@ idle cores). Every figure is a whole `disk-assembly` process, as a user runs it:
 2. The 600-run sweep (the paper study over k3 = 16, 24, 32, 48, ``--no-states --no-record``)
    on the local pool: wall time, the runs' own compute time (``timings.parquet``: each run's
    ``simulate()`` call) and the efficiency sum(compute_s) / (wall x cores).
-3. The same sweep through Dask on a cluster started beforehand (a scheduler and two one-thread
-   workers on 127.0.0.1): wall time and its ratio to the local pool's. Three rounds of a local
-   run then a Dask run (best of each), the cluster stopped while the local pool runs.
+3. The same sweep through Dask on clusters started beforehand (a scheduler and two one-thread
+   workers on 127.0.0.1), one with the project's Dask settings for short runs
+   (``pipeline/run/dask.yaml``) and one with Dask's defaults: wall time and its ratio to the
+   local pool's. Five rounds of a local run then a run on each cluster (best of each, and the
+   median of the rounds' ratios), a cluster stopped while it is not the one running.
 4. A large sweep (the paper study over k1 x k3 x policy, 10 500 runs, states off) on that
    cluster: wall, runs/s, the client's peak memory; killed after about 40 % and resumed (runs
    kept, none run twice); its tables compared with the same sweep on the local pool.
@@ -25,6 +27,7 @@ import os
 import platform
 import shutil
 import signal
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -34,10 +37,12 @@ from pathlib import Path
 import psutil
 
 from pipeline.run.checkpoints import checkpointed
+from pipeline.run.executors import DASK_SETTINGS
 
 HERE = Path(__file__).resolve().parent
 CLI = [sys.executable, "-m", "pipeline"]
 SWEEP_600 = ["sweep", "--study", "paper", "--grid", "k3=16,24,32,48", "--no-states", "--no-record", "-q"]
+ROUNDS = 5
 SWEEP_BIG = ["sweep", "--study", "paper", "--grid", "k1=8,16,32,64,128", "--grid", "k3=16,20,24,32,40,48,64",
              "--grid", "policy=corrected,annealed", "--no-states", "--no-record", "-q"]
 
@@ -54,22 +59,38 @@ def compute_sum(out: Path) -> float:
     return float(pd.read_parquet(out / "timings.parquet")["compute_s"].sum())
 
 
-def start_cluster(tmp: Path) -> tuple[str, list[subprocess.Popen]]:
+def start_cluster(tmp: Path, name: str, settings: bool) -> tuple[str, list[subprocess.Popen]]:
+    """A scheduler and two one-thread workers; with ``settings``, all three read the project's Dask
+    settings for short runs (``pipeline/run/dask.yaml``, through ``DASK_CONFIG``), as the README
+    says to start a cluster; without, Dask's defaults."""
     dask = str(Path(sys.executable).parent / "dask")
-    sched = tmp / "scheduler.json"
+    env = {k: v for k, v in os.environ.items() if k != "DASK_CONFIG"}
+    if settings:
+        env["DASK_CONFIG"] = str(DASK_SETTINGS)
+    sched = tmp / f"{name}-scheduler.json"
     procs = [subprocess.Popen([dask, "scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
-                               "--scheduler-file", str(sched)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)]
+                               "--scheduler-file", str(sched)], env=env, stdout=subprocess.DEVNULL,
+                              stderr=subprocess.DEVNULL)]
     while not sched.exists():
         time.sleep(0.1)
+    time.sleep(0.2)  # the file is written, then filled
     address = json.loads(sched.read_text())["address"]
     for _ in range(2):
         procs.append(subprocess.Popen([dask, "worker", address, "--host", "127.0.0.1", "--nthreads", "1",
-                                       "--no-dashboard"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+                                       "--no-dashboard"], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
     from distributed import Client
 
     with Client(address, timeout="30s") as c:
         c.wait_for_workers(2, timeout=60)
     return address, procs
+
+
+def processes(procs: list[subprocess.Popen]) -> list[psutil.Process]:
+    """A cluster's processes: the scheduler, the nannies and their worker processes."""
+    return [q for p in procs for q in (psutil.Process(p.pid), *psutil.Process(p.pid).children(recursive=True))]
+
+
+DESCRIBE = {"tuned": "started with `DASK_CONFIG=pipeline/run/dask.yaml`", "default": "Dask's default settings"}
 
 
 def freeze(procs: list, stop: bool) -> None:
@@ -106,29 +127,40 @@ def main() -> None:
     lines += [f"- `disk-assembly --help`: {help_s:.3f} s (best of 5; target <= 0.5 s).", ""]
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)
-        address, procs = start_cluster(tmp)
-        cluster = [q for p in procs for q in (psutil.Process(p.pid), *psutil.Process(p.pid).children(recursive=True))]
+        clusters = {"tuned": start_cluster(tmp, "tuned", True), "default": start_cluster(tmp, "default", False)}
+        procs = [p for _, ps in clusters.values() for p in ps]
+        members = {name: processes(ps) for name, (_, ps) in clusters.items()}
+        cluster = [q for m in members.values() for q in m]
+        address = clusters["tuned"][0]
         on_dask = ["--executor", "dask", "--scheduler", address]
         try:
-            wall([*SWEEP_600, "--out", str(tmp / "dwarm"), *on_dask])  # the workers load the kernels
+            for name, (addr, _) in clusters.items():  # the workers load the kernels
+                wall([*SWEEP_600, "--out", str(tmp / f"dwarm-{name}"), "--executor", "dask", "--scheduler", addr])
             freeze(cluster, True)
             wall([*SWEEP_600, "--out", str(tmp / "warm")])  # numba cache warm, files cached
-            # rounds of local then Dask, so that a drift of the machine's speed hits both alike;
-            # the cluster is stopped (SIGSTOP) while the local pool runs, so its idle loops take no CPU
-            local, dask = [], []
-            for k in range(3):
+            # rounds of local then Dask (both clusters, in turn first), so that a drift of the machine's
+            # speed hits all alike; a cluster is stopped (SIGSTOP) while it is not the one running, so
+            # its idle loops take no CPU
+            local: list[tuple[float, float]] = []
+            dask: dict[str, list[float]] = {name: [] for name in clusters}
+            for k in range(ROUNDS):
                 out = tmp / f"local{k}"
                 w = wall([*SWEEP_600, "--out", str(out)])
                 local.append((w, compute_sum(out)))
-                freeze(cluster, False)
-                dask.append(wall([*SWEEP_600, "--out", str(tmp / f"dask{k}"), *on_dask]))
-                freeze(cluster, True)
+                for name in (("tuned", "default") if k % 2 == 0 else ("default", "tuned")):
+                    freeze(members[name], False)
+                    dask[name].append(wall([*SWEEP_600, "--out", str(tmp / f"dask-{name}{k}"), "--executor", "dask",
+                                            "--scheduler", clusters[name][0]]))
+                    freeze(members[name], True)
             lw, lc = min(local)
             eff = lc / (lw * cores)
-            dw = min(dask)
-            rounds = [f"{dk / lk:.2f}" for (lk, _), dk in zip(local, dask)]
+            best = {name: min(v) for name, v in dask.items()}
+            rounds = {name: [dk / lk for (lk, _), dk in zip(local, v)] for name, v in dask.items()}
             print(f"600-run sweep, local pool: {lw:.2f} s wall, {lc:.2f} s compute, efficiency {eff:.2f}")
-            print(f"600-run sweep, dask: {dw:.2f} s wall ({dw / lw:.2f} x local; round by round {', '.join(rounds)})")
+            for name in clusters:
+                print(f"600-run sweep, dask ({name}): {best[name]:.2f} s wall ({best[name] / lw:.2f} x local; median "
+                      f"of the rounds {statistics.median(rounds[name]):.2f}; round by round "
+                      f"{', '.join(f'{r:.2f}' for r in rounds[name])})")
             one = min(wall(["simulate", "--study", "paper", "--run", "a-00", "--no-states", "--no-record", "-q",
                             "--out", str(tmp / f"one{k}")]) for k in range(3))
             print(f"a one-run study: {one:.2f} s (the fixed cost of a command)")
@@ -147,13 +179,19 @@ def main() -> None:
                 p.kill()
             raise
         freeze(cluster, False)
+        for p in clusters.pop("default")[1][::-1]:  # the large sweep runs on the tuned cluster alone
+            p.kill()
+            p.wait()
         try:
             lines += ["## The 600-run sweep (paper x k3 = 16, 24, 32, 48; states and recordings off)", "",
-                      "| executor | wall (best of 3) | sum of compute_s | efficiency | vs local |", "|---|---|---|---|---|",
-                      f"| local pool ({cores} processes) | {lw:.2f} s | {lc:.2f} s | {eff:.2f} | 1.00 |",
-                      f"| Dask, running cluster (2 workers x 1 thread) | {dw:.2f} s | | | {dw / lw:.2f} |", "",
-                      f"- Three rounds, each the local pool then Dask (the cluster stopped while the local pool runs); "
-                      f"Dask against the local pool round by round: {', '.join(rounds)}.",
+                      f"| executor | wall (best of {ROUNDS}) | sum of compute_s | efficiency | vs local (best) | "
+                      "vs local (median of the rounds) |", "|---|---|---|---|---|---|",
+                      f"| local pool ({cores} processes) | {lw:.2f} s | {lc:.2f} s | {eff:.2f} | 1.00 | 1.00 |",
+                      *(f"| Dask, running cluster (2 workers x 1 thread), {DESCRIBE[name]} | {best[name]:.2f} s | | | "
+                        f"{best[name] / lw:.2f} | {statistics.median(rounds[name]):.2f} |" for name in best), "",
+                      f"- {ROUNDS} rounds, each the local pool then both clusters (in turn first; a cluster stopped "
+                      "while it is not the one running). Against the local pool round by round: "
+                      + "; ".join(f"{name} {', '.join(f'{r:.2f}' for r in rounds[name])}" for name in rounds) + ".",
                       f"- The fixed cost of a command (best of 3): {one:.2f} s for a one-run study (`simulate --run "
                       f"a-00`, run in the command's own process), {two:.2f} s for a two-run study (`--run a-00 --run "
                       "b-00`, on the local pool: its fork server and two workers).",
@@ -252,10 +290,31 @@ def main() -> None:
               "268b5bd): `--help` 0.242 s, the 600-run sweep 6.30 s on the local pool (efficiency 0.65) and 7.27 s on "
               "Dask (1.15x; rounds 1.08, 1.27, 1.13), a one-run study 1.61 s, a two-run study 1.30 s, the 2400-run "
               "sweep's efficiency 0.79.",
-              "- 2026-12-21 10:36 (`--skip-big`, in rounds, the code of the full run above, twenty minutes before it): "
-              "`--help` 0.262 s, the 600-run sweep 5.48 s on the local pool (efficiency 0.67) and 6.46 s on Dask "
+              "- 2026-12-21 10:36 (`--skip-big`, in rounds, the code of the 10:55 run below, twenty minutes before "
+              "it): `--help` 0.262 s, the 600-run sweep 5.48 s on the local pool (efficiency 0.67) and 6.46 s on Dask "
               "(1.18x; rounds 1.27, 1.18, 1.24), a one-run study 1.17 s, a two-run study 1.33 s, the 2400-run sweep's "
               "efficiency 0.80.",
+              "- 2026-12-21 10:55, the full run before the Dask settings for short runs (one cluster, Dask's defaults, "
+              "three rounds): `--help` 0.183 s, the 600-run sweep 4.93 s on the local pool (efficiency 0.69) and "
+              "5.80 s on Dask (1.18x; rounds 1.18, 1.14, 1.20), a one-run study 0.87 s, a two-run study 0.91 s, the "
+              "2400-run sweep's efficiency 0.81; the 10 500-run sweep 97.5 s on Dask (107.7 runs/s, client peak 332 "
+              "MB) and 79.8 s on the local pool, killed after 39.0 s and resumed in 61.8 s, tables equal.",
+              "- 2026-12-21 11:38-11:52, scratch scripts (a cluster with Dask's defaults beside one with the settings "
+              "of `pipeline/run/dask.yaml` plus a 2 s memory monitor, in alternating rounds with the local pool): "
+              "median ratios to the local pool 1.21 against 1.16 (5 rounds), 1.19 against 1.11 (8 rounds), 1.24 "
+              "against 1.07 (4 rounds; over one sweep the nannies used 0.16-0.20 s of CPU each with the defaults and "
+              "0.00-0.01 s with the settings, the scheduler 0.57-0.69 s against 0.39-0.53 s), and with four clusters "
+              "at once 1.23 against 1.18 (8 rounds; the profiler alone off 1.21, the event-loop probe alone slowed "
+              "1.20).",
+              "- 2026-12-21 11:54 (`--skip-big`, this script with both clusters): `--help` 0.212 s, the 600-run sweep "
+              "5.03 s on the local pool (efficiency 0.70); Dask with the settings 1.12x (median of the rounds 1.10; "
+              "rounds 1.00, 1.11, 1.12, 1.10, 1.01), with the defaults 1.15x (median 1.18; rounds 1.08, 1.30, 1.20, "
+              "1.18, 0.93); a one-run study 0.85 s, a two-run study 1.08 s, the 2400-run sweep's efficiency 0.80.",
+              "- 2026-12-21 12:00-12:10, a batch's queue puts made by a thread of its own while the runs go on "
+              "(py-spy had shown a worker's task thread waiting on them, on the queue's creation and on the done "
+              "variable in about 6 % of its samples), against the code before, both clusters with the settings, in "
+              "alternating rounds: median ratios 1.08 against 1.06 (8 rounds) and 1.15 against 1.14 (14 rounds). "
+              "No gain: on 2 shared cores the scheduler needs the core a waiting worker leaves anyway. Not kept.",
               ""]
     (HERE / "scale.md").write_text("\n".join(lines) + "\n")
     print(f"written {HERE / 'scale.md'}")

@@ -208,3 +208,35 @@ def test_every_worker_warms_up_before_its_first_task(cluster):
     with Client(address, timeout="30s") as c:
         warmed = c.run(lambda: sorted(__import__("pipeline.run.runner", fromlist=["WARMED"]).WARMED))
     assert len(warmed) == 2 and all(list(key) in [list(k) for k in w] for w in warmed.values())
+
+
+def test_the_short_run_settings_name_keys_dask_has():
+    """A misspelt key in pipeline/run/dask.yaml would be kept by Dask and change nothing."""
+    import dask
+    import distributed  # noqa: F401 - loads the distributed section's defaults
+
+    from pipeline.run.executors import dask_settings
+
+    settings = dask_settings()
+    assert settings["distributed.worker.profile.enabled"] is False
+    for key, value in settings.items():
+        default = dask.config.get(key)  # raises KeyError for a key Dask does not have
+        assert type(default) is type(value) and default != value, key
+
+
+def test_the_local_cluster_runs_with_the_short_run_settings():
+    """``--executor dask`` without a scheduler starts a cluster whose workers do not profile and
+    whose scheduler probes its event loop once a second, and leaves this process's settings alone."""
+    import dask
+
+    from pipeline.run.executors import DaskExecutor
+
+    client, cluster = DaskExecutor(jobs=2)._client()
+    try:
+        callbacks = client.run(lambda dask_worker: sorted(dask_worker.periodic_callbacks))
+        assert len(callbacks) == 2 and all("profile" not in cb and "tick" in cb for cb in callbacks.values())
+        assert client.run_on_scheduler(lambda dask_scheduler: dask_scheduler._tick_interval) == 1.0
+    finally:
+        client.close()
+        cluster.close()
+    assert dask.config.get("distributed.worker.profile.enabled") is True

@@ -16,6 +16,7 @@ import time
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
+from pathlib import Path
 from typing import Any, Protocol
 
 from pipeline.errors import InputError
@@ -202,6 +203,25 @@ class BatchSizer:
         return max(1, min(round(self.target_s / mean), share))
 
 
+# Dask settings for many short runs (quieter worker bookkeeping: the file says why and what it costs);
+# the local cluster uses them, and a cluster started by hand takes them through DASK_CONFIG
+DASK_SETTINGS = Path(__file__).with_name("dask.yaml")
+
+
+def dask_settings() -> dict[str, Any]:
+    """``DASK_SETTINGS`` as dotted keys, for ``dask.config.set`` (which, given a nested mapping,
+    would replace the whole ``distributed`` section rather than the few keys in the file)."""
+    import yaml
+
+    def flat(tree: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+        out: dict[str, Any] = {}
+        for key, value in tree.items():
+            out.update(flat(value, f"{prefix}{key}.") if isinstance(value, dict) else {f"{prefix}{key}": value})
+        return out
+
+    return flat(yaml.safe_load(DASK_SETTINGS.read_text(encoding="utf-8")))
+
+
 REPORT_EVERY_S = 0.5  # a Dask batch sends its finished runs' outcomes at most this often (see benchmarks/scale.md)
 
 
@@ -281,8 +301,9 @@ class DaskExecutor:
                 return Client(self.address, timeout="10s"), None
             except OSError as exc:
                 raise InputError(f"--scheduler {self.address}: cannot connect ({exc})") from None
-        cluster = LocalCluster(n_workers=self.jobs, threads_per_worker=1, processes=True,
-                               host="127.0.0.1", dashboard_address=None)
+        with dask.config.set(dask_settings()):  # read as the scheduler and the nannies start
+            cluster = LocalCluster(n_workers=self.jobs, threads_per_worker=1, processes=True,
+                                   host="127.0.0.1", dashboard_address=None)
         return Client(cluster), cluster
 
     def run(self, fn, items):
