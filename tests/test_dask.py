@@ -219,8 +219,9 @@ def test_the_short_run_settings_name_keys_dask_has():
 
     settings = dask_settings()
     assert settings["distributed.worker.profile.enabled"] is False
+    defaults = dask.config.merge(*dask.config.defaults)  # Dask's own, whatever DASK_CONFIG says here
     for key, value in settings.items():
-        default = dask.config.get(key)  # raises KeyError for a key Dask does not have
+        default = dask.config.get(key, config=defaults)  # raises KeyError for a key Dask does not have
         assert type(default) is type(value) and default != value, key
 
 
@@ -231,6 +232,7 @@ def test_the_local_cluster_runs_with_the_short_run_settings():
 
     from pipeline.run.executors import DaskExecutor
 
+    before = dask.config.get("distributed.worker.profile.enabled")
     client, cluster = DaskExecutor(jobs=2)._client()
     try:
         callbacks = client.run(lambda dask_worker: sorted(dask_worker.periodic_callbacks))
@@ -239,4 +241,4 @@ def test_the_local_cluster_runs_with_the_short_run_settings():
     finally:
         client.close()
         cluster.close()
-    assert dask.config.get("distributed.worker.profile.enabled") is True
+    assert dask.config.get("distributed.worker.profile.enabled") is before
