@@ -315,6 +315,10 @@ def main() -> None:
               "variable in about 6 % of its samples), against the code before, both clusters with the settings, in "
               "alternating rounds: median ratios 1.08 against 1.06 (8 rounds) and 1.15 against 1.14 (14 rounds). "
               "No gain: on 2 shared cores the scheduler needs the core a waiting worker leaves anyway. Not kept.",
+              "- 2026-12-21 12:58, the events' categorical columns built from their codes (`runner._table_chunk`; "
+              "the tables are byte for byte the same), after the 12:11 full run: `python benchmarks/ab_overhead.py "
+              "7b0f176 --pairs 5` gave a median efficiency of 0.653 before and 0.675 after, and a median overhead of "
+              "2.61 s before and 2.33 s after, lower in every pair (a slow hour: 7 s sweeps).",
               ""]
     (HERE / "scale.md").write_text("\n".join(lines) + "\n")
     print(f"written {HERE / 'scale.md'}")
