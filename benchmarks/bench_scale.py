@@ -319,6 +319,11 @@ def main() -> None:
               "the tables are byte for byte the same), after the 12:11 full run: `python benchmarks/ab_overhead.py "
               "7b0f176 --pairs 5` gave a median efficiency of 0.653 before and 0.675 after, and a median overhead of "
               "2.61 s before and 2.33 s after, lower in every pair (a slow hour: 7 s sweeps).",
+              "- 2026-12-21 12:11, the full run before the tables' faster categorical columns (1074637): `--help` "
+              "0.198 s, the 600-run sweep 6.19 s on the local pool (efficiency 0.68); Dask with the settings 1.03x "
+              "(median of the rounds 1.13; rounds 1.21, 1.06, 1.14, 1.02, 1.13), with the defaults 1.11x (median "
+              "1.13; rounds 1.17, 1.10, 1.11, 1.15, 1.13); a one-run study 1.30 s, a two-run study 1.41 s, the "
+              "2400-run sweep's efficiency 0.81; its 10 500-run sweep is the section above.",
               ""]
     (HERE / "scale.md").write_text("\n".join(lines) + "\n")
     print(f"written {HERE / 'scale.md'}")

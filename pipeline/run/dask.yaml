@@ -6,10 +6,10 @@
 # and the nanny run the latency probe and the monitor too. On a machine where the cluster shares the
 # cores with the runs, that time comes out of the runs. On 2 cores, over a 600-run sweep, these
 # settings cut each nanny's CPU from 0.16-0.20 s to 0.00-0.01 s and the scheduler's by about a
-# quarter, and the sweep's time against the local pool's from 1.13-1.24x to 1.07-1.18x (medians of
-# six sets of alternating rounds, four with a slower memory monitor too, 2026-12-21:
-# benchmarks/scale.md). What is given up: the dashboard's profile tab, and coarser system plots
-# and "event loop unresponsive" warnings.
+# quarter, and the sweep's median time against the local pool's from 1.13-1.24x to 1.07-1.18x
+# (seven sets of alternating rounds on 2026-12-21, four of them with a slower memory monitor too;
+# lower in six, tied in one: benchmarks/scale.md). What is given up: the dashboard's profile tab,
+# and coarser system plots and "event loop unresponsive" warnings.
 #
 # The local Dask cluster of `--executor dask` (no --scheduler) uses them by itself. For a cluster you
 # start yourself, give the scheduler and every worker this file: DASK_CONFIG=/path/to/this/dask.yaml
