@@ -15,6 +15,9 @@ idle cores). Every figure is a whole `disk-assembly` process, as a user runs it:
 4. A large sweep (the paper study over k1 x k3 x policy, 10 500 runs, states off) on that
    cluster: wall, runs/s, the client's peak memory; killed after about 40 % and resumed (runs
    kept, none run twice); its tables compared with the same sweep on the local pool.
+5. For comparison, the one figure that is not a whole command: the 600-run sweep repeated in one
+   Python process whose pool is warm (``bench_warm_session.py``), the efficiency without the
+   command's fixed cost.
 
 Writes ``benchmarks/scale.md``.
 """
@@ -83,6 +86,13 @@ def start_cluster(tmp: Path, name: str, settings: bool) -> tuple[str, list[subpr
     with Client(address, timeout="30s") as c:
         c.wait_for_workers(2, timeout=60)
     return address, procs
+
+
+def warm_session() -> dict:
+    """The figures of ``bench_warm_session.py`` (its own process, four sweeps)."""
+    done = subprocess.run([sys.executable, str(HERE / "bench_warm_session.py"), "--json"], check=True,
+                          capture_output=True, text=True)
+    return json.loads(done.stdout.strip().splitlines()[-1])
 
 
 def processes(procs: list[subprocess.Popen]) -> list[psutil.Process]:
@@ -173,6 +183,9 @@ def main() -> None:
             c2400 = compute_sum(out)
             eff2400 = c2400 / (w2400 * cores)
             print(f"2400-run sweep, local pool: {w2400:.2f} s wall, {c2400:.2f} s compute, efficiency {eff2400:.2f}")
+            session = warm_session()
+            print(f"600-run sweep in a warm Python session: efficiency {session['efficiency']:.2f} "
+                  f"(median of {len(session['sweeps']) - 1} sweeps after the first)")
         except BaseException:
             freeze(cluster, False)
             for p in procs[::-1]:
@@ -199,7 +212,14 @@ def main() -> None:
                       f"efficiency could reach {lc / (cores * (two + lc / cores)):.2f} at most "
                       "(sum of compute_s / (cores x (fixed cost + sum of compute_s / cores))).",
                       f"- The same sweep over 16 k3 values (2400 runs) on the local pool: {w2400:.2f} s wall, "
-                      f"{c2400:.2f} s compute, efficiency {eff2400:.2f}.", ""]
+                      f"{c2400:.2f} s compute, efficiency {eff2400:.2f}.",
+                      f"- The same 600-run sweep {len(session['sweeps'])} times in one Python process through the "
+                      "package's API, its pool started once (`benchmarks/bench_warm_session.py`): efficiency "
+                      f"{session['efficiency']:.2f} and overhead {session['overhead_s']:.2f} s (median of the sweeps "
+                      "after the first, which warms the pool: "
+                      + ", ".join(f"{s['compute_s'] / (s['wall_s'] * cores):.2f}" for s in session["sweeps"]) + "). "
+                      "What a sweep costs besides its runs once a process is warm; a command pays Python's, numba's "
+                      "and the kernels' start on top.", ""]
             if not a.skip_big:
                 big = tmp / "big"
                 args = [*SWEEP_BIG, "--out", str(big), *on_dask]

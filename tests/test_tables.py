@@ -53,3 +53,45 @@ def test_schema(study_dir):
         prev = s["step"].to_numpy()[:-1][mode[1:] != mode[:-1]]
         # a change shows at the first row after the switch: the switch is at that row's predecessor
         assert all(p in ev_steps or c in ev_steps for p, c in zip(prev, changes))
+
+
+def _legacy_events_record(spec, res) -> dict:
+    """A run's events as checkpoints held them before 2026-12-21: a list a column, names for
+    the categories (the code of that day's ``tables.events_record``)."""
+    import numpy as np
+
+    from pipeline.trajectory import CAUSES, MODES, REASONS, event_columns
+
+    ev = event_columns(res.events)
+
+    def names(col, vocabulary):
+        return [vocabulary[c] for c in ev[col].astype(np.int64).tolist()]
+
+    return {"run_id": [spec.run_id] * len(res.events), "step": ev["step"].astype(np.int64).tolist(),
+            "t": ev["t"].tolist(), "from_mode": names("from_mode", MODES), "to_mode": names("to_mode", MODES),
+            "part": ev["part"].astype(np.int64).tolist(), "reason": names("reason", REASONS),
+            "cause": names("cause", CAUSES)}
+
+
+def test_events_table_is_every_runs_events_frame_and_reads_the_old_checkpoints(warm):
+    import msgpack
+
+    from pipeline.sinks import tables
+    from pipeline.solve import solve
+
+    specs = load_study("smoke").select(max_starts=2).runs[:4]
+    results = [solve(s.problem, s.params) for s in specs]
+    ids = [s.run_id for s in specs]
+    expected = pd.concat([tables.events_frame(s, r) for s, r in zip(specs, results)], ignore_index=True)
+    assert len(expected) > 4 * 2
+
+    def through_checkpoint(record):  # what a checkpoint gives back
+        return msgpack.unpackb(msgpack.packb(record), raw=False, strict_map_key=False)
+
+    new = [through_checkpoint(tables.events_record(s, r)) for s, r in zip(specs, results)]
+    old = [through_checkpoint(_legacy_events_record(s, r)) for s, r in zip(specs, results)]
+    for records in (new, old, [new[0], old[1], new[2], old[3]]):  # a study resumed across the change
+        got = tables.events_table(ids, records)
+        pd.testing.assert_frame_equal(got, expected, check_exact=True)
+        assert [tables.event_rows(r) for r in records] == [len(r.events) for r in results]
+    assert tables.events_table([], []).empty

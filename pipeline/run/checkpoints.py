@@ -22,6 +22,8 @@ from typing import IO, Any
 
 import msgpack
 
+from pipeline.sinks.tables import event_rows
+
 SUFFIX = ".msgpack"
 
 
@@ -52,7 +54,7 @@ def _decode(blob: bytes) -> dict[str, Any] | None:
 
 
 def _event_rows(record: dict[str, Any]) -> int:
-    return len(record.get("events", {}).get("run_id", ()))
+    return event_rows(record.get("events", {}))
 
 
 class Checkpoints:

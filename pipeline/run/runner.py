@@ -282,38 +282,20 @@ def _chunks(order: list[str], checkpoints: Checkpoints) -> list[list[str]]:
     return chunks
 
 
-EVENT_CATEGORIES = {"from_mode": "mode", "to_mode": "mode", "reason": "reason", "cause": "cause"}
-
-
 def _table_chunk(records: list[dict[str, Any]]) -> dict[str, pd.DataFrame]:
-    """The four tables' rows of some runs, in bulk: one DataFrame per table, not per run.
-
-    The events' categorical columns are built from their codes, looked up name by name: the
-    same frame as a column of names cast to the category, in a third of the time (84 000
-    event rows of a 600-run sweep: 0.21 s against 0.14 s for the whole chunk, 2026-12-21), and
-    that chunk is built on one core after the last run."""
-    import numpy as np
+    """The four tables' rows of some runs, in bulk: one DataFrame per table, not per run."""
     import pandas as pd
-
-    def column(key: str, name: str) -> Any:
-        values = list(itertools.chain.from_iterable(r[key][name] for r in records))
-        kind = EVENT_CATEGORIES.get(name) if key == "events" else None
-        if kind is None:
-            return values
-        dtype = tables.category(kind)
-        code = {category: i for i, category in enumerate(dtype.categories)}
-        return pd.Categorical.from_codes(np.fromiter((code[v] for v in values), np.int8, len(values)), dtype=dtype)
 
     def concat(key: str) -> pd.DataFrame:
         cols = list(records[0][key]) if records else []
-        return pd.DataFrame({c: column(key, c) for c in cols})
+        return pd.DataFrame({c: list(itertools.chain.from_iterable(r[key][c] for r in records)) for c in cols})
 
-    events = concat("events")
+    run_ids = [r["run"]["run_id"] for r in records]
     return {
         "runs": pd.DataFrame([r["run"] for r in records]),
         "bodies": concat("bodies"),
-        "events": events,
-        "timings": pd.DataFrame({"run_id": [r["run"]["run_id"] for r in records],
+        "events": tables.events_table(run_ids, [r["events"] for r in records]),
+        "timings": pd.DataFrame({"run_id": run_ids,
                                  "compute_s": [r["compute_s"] for r in records],
                                  "cpu_s": [r["cpu_s"] for r in records]}),
     }

@@ -15,14 +15,23 @@ table under its final name.
 from __future__ import annotations
 
 import functools
-from typing import TYPE_CHECKING, NamedTuple
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 
 from pipeline.model.feasibility import Verdict, feasibility
 from pipeline.model.generator import goal_density, workspace_fill
 from pipeline.model.study import RunSpec
-from pipeline.trajectory import CAUSES, MODES, REASONS, RunResult, event_columns, failure_reason, state_columns
+from pipeline.trajectory import (
+    CAUSES,
+    EVENT_COLUMNS,
+    MODES,
+    REASONS,
+    RunResult,
+    event_columns,
+    failure_reason,
+    state_columns,
+)
 
 if TYPE_CHECKING:  # pandas is imported where a frame is built: a worker that returns rows never loads it
     import pandas as pd
@@ -152,24 +161,67 @@ def bodies_record(spec: RunSpec) -> dict[str, list]:
     }
 
 
-def events_record(spec: RunSpec, res: RunResult) -> dict[str, list]:
-    """``events_frame`` as plain lists with the categories as names (what a checkpoint holds)."""
-    ev = event_columns(res.events)
-    rows = len(res.events)
+def events_record(spec: RunSpec, res: RunResult) -> dict[str, Any]:
+    """The run's events as its checkpoint holds them: the engine's events array as bytes
+    (little-endian float64, a row per event, the columns of ``EVENT_COLUMNS``, the categories
+    as their codes). Bytes cross process boundaries and pack into a checkpoint at once; as
+    lists of numbers and names, a run's hundred-odd events cost the worker, the pickling and
+    the parent a Python object each (a 600-run sweep's 84 000 events: ``benchmarks/scale.md``).
+    """
+    ev = np.ascontiguousarray(res.events, dtype="<f8").reshape(-1, len(EVENT_COLUMNS))
+    return {"rows": int(ev.shape[0]), "data": ev.tobytes()}
 
-    def names(col: str, vocabulary: tuple[str, ...]) -> list[str]:
-        return [vocabulary[c] for c in ev[col].astype(np.int64).tolist()]
 
-    return {
-        "run_id": [spec.run_id] * rows,
-        "step": ev["step"].astype(np.int64).tolist(),
-        "t": ev["t"].tolist(),
-        "from_mode": names("from_mode", MODES),
-        "to_mode": names("to_mode", MODES),
-        "part": ev["part"].astype(np.int64).tolist(),
-        "reason": names("reason", REASONS),
-        "cause": names("cause", CAUSES),
-    }
+def events_table(run_ids: list[str], records: list[dict[str, Any]]) -> pd.DataFrame:
+    """The events of some runs (each one's ``events_record``, in the order of ``run_ids``) as
+    one frame: the same frame, column for column and bit for bit, as ``events_frame`` of each
+    run concatenated. Records of the list format checkpoints held before 2026-12-21 (a column
+    of names or numbers each) are read as well, so a study begun with an older version resumes."""
+    import pandas as pd
+
+    if not records:
+        return pd.DataFrame()
+    arrays = [_events_array(r) for r in records]
+    rows = np.fromiter((len(a) for a in arrays), np.int64, len(arrays))
+    ev = np.concatenate(arrays)
+    col = {name: ev[:, i] for i, name in enumerate(EVENT_COLUMNS)}
+    empty = len(ev) == 0  # as the lists did: object columns, the categories still categorical
+
+    def codes(name: str, kind: str) -> pd.Categorical:
+        return pd.Categorical.from_codes(col[name].astype(np.int8), dtype=category(kind))
+
+    return pd.DataFrame({
+        "run_id": [] if empty else np.repeat(np.array(run_ids, dtype=object), rows),
+        "step": [] if empty else col["step"].astype(np.int64),
+        "t": [] if empty else col["t"],
+        "from_mode": codes("from_mode", "mode"),
+        "to_mode": codes("to_mode", "mode"),
+        "part": [] if empty else col["part"].astype(np.int64),
+        "reason": codes("reason", "reason"),
+        "cause": codes("cause", "cause"),
+    })
+
+
+_VOCABULARY = {"from_mode": MODES, "to_mode": MODES, "reason": REASONS, "cause": CAUSES}
+
+
+def _events_array(record: dict[str, Any]) -> np.ndarray:
+    """A checkpoint's events as the engine's array, from either format."""
+    if "data" in record:
+        return np.frombuffer(record["data"], dtype="<f8").reshape(-1, len(EVENT_COLUMNS))
+    out = np.empty((len(record.get("run_id", ())), len(EVENT_COLUMNS)))
+    for i, name in enumerate(EVENT_COLUMNS):
+        values = record[name]
+        if name in _VOCABULARY:
+            code = {v: c for c, v in enumerate(_VOCABULARY[name])}
+            values = [code[v] for v in values]
+        out[:, i] = values
+    return out
+
+
+def event_rows(record: dict[str, Any]) -> int:
+    """How many events an ``events_record`` (of either format) holds."""
+    return int(record["rows"]) if "rows" in record else len(record.get("run_id", ()))
 
 
 def events_frame(spec: RunSpec, res: RunResult) -> pd.DataFrame:
