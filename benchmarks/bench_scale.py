@@ -343,7 +343,18 @@ def main() -> None:
               "0.198 s, the 600-run sweep 6.19 s on the local pool (efficiency 0.68); Dask with the settings 1.03x "
               "(median of the rounds 1.13; rounds 1.21, 1.06, 1.14, 1.02, 1.13), with the defaults 1.11x (median "
               "1.13; rounds 1.17, 1.10, 1.11, 1.15, 1.13); a one-run study 1.30 s, a two-run study 1.41 s, the "
-              "2400-run sweep's efficiency 0.81; its 10 500-run sweep is the section above.",
+              "2400-run sweep's efficiency 0.81; its 10 500-run sweep at 94.8 runs/s on Dask (108.1 on the local "
+              "pool), a client peak of 333 MB; killed after 44.3 s with 5263 runs kept, the rest in 53.4 s.",
+              "- 2026-12-21 13:17 (`--skip-big`, the code of 1074637, before the events went into checkpoints as "
+              "bytes): `--help` 0.262 s, the 600-run sweep 5.78 s on the local pool (efficiency 0.69); Dask with the "
+              "settings 1.17x (median 1.17; rounds 1.16, 1.17, 1.26, 1.24, 1.14), with the defaults 1.27x (median "
+              "1.20); a one-run study 1.25 s, a two-run study 1.29 s, the 2400-run sweep's efficiency 0.80.",
+              "- 2026-12-21 14:05, a run's events checkpointed as the engine's float64 array in bytes instead of a "
+              "list of numbers or names a column (`tables.events_record`; the tables byte for byte the same): "
+              "`python benchmarks/ab_overhead.py b7ad564 --pairs 6` gave a median efficiency of 0.676 before and "
+              "0.721 after, the median overhead (wall - sum of compute_s / cores) 2.06 s and 1.82 s, lower in every "
+              "pair (by 0.20-0.68 s). The tables after the last run took 0.13-0.15 s instead of 0.29-0.46 s "
+              "(timestamps in a traced sweep); a run's record crosses from the worker as a few byte strings.",
               ""]
     (HERE / "scale.md").write_text("\n".join(lines) + "\n")
     print(f"written {HERE / 'scale.md'}")
