@@ -242,3 +242,25 @@ def test_the_local_cluster_runs_with_the_short_run_settings():
         client.close()
         cluster.close()
     assert dask.config.get("distributed.worker.profile.enabled") is before
+
+
+def test_the_clients_own_work_waits_for_the_workers_to_have_theirs(cluster):
+    """``while_waiting`` (the command's import of the table libraries) runs once, after the
+    one-run batches that measure the run time are back and while sized batches are running:
+    not before the first task, and not after the last."""
+    from pipeline.run.executors import DaskExecutor
+
+    address, _ = cluster
+    yielded: list[int] = []
+    calls: list[int] = []
+
+    def nap(i):
+        time.sleep(0.02)
+        return i
+
+    ex = DaskExecutor(address, jobs=2, while_waiting=lambda: calls.append(len(yielded)))
+    for _, result, exc in ex.run(nap, range(80)):
+        assert exc is None
+        yielded.append(result)
+    assert sorted(yielded) == list(range(80))
+    assert len(calls) == 1 and 2 * 2 <= calls[0] < 80, calls

@@ -112,3 +112,14 @@ def test_the_fork_server_is_started_from_the_raw_arguments_only_for_a_local_pool
     monkeypatch.setattr(common, "start_local_pool", lambda kind, jobs, record=False: calls.append(record))
     common.start_local_pool_early(argv)
     assert calls == started
+
+
+@pytest.mark.parametrize("jobs, kind", [(1, "InlineExecutor"), (2, "LocalExecutor")])
+def test_a_local_executor_does_the_clients_own_work_at_once(jobs, kind):
+    """Beside the fork server's start (the Dask executor waits for its workers to have work)."""
+    from pipeline.run.executors import make_executor
+
+    calls = []
+    ex = make_executor("local", jobs=jobs, n_runs=4, while_waiting=lambda: calls.append(1))
+    assert type(ex).__name__ == kind and calls == [1]
+    assert sorted(r for _, r, _ in ex.run(abs, [-1, -2])) == [1, 2]

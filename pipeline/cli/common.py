@@ -73,7 +73,11 @@ def make_executor(kind: str, scheduler: str | None, jobs: int | None, runs: Sequ
     """The executor the options ask for, started. Call it as soon as the runs are known and
     before the heavy imports: a local pool's fork server then loads the kernels on another
     core while this process goes on (``pipeline.run.warm_start``). Every Dask worker starts
-    with the kernels compiled for the methods and policies of ``runs``."""
+    with the kernels compiled for the methods and policies of ``runs``.
+
+    The libraries the tables need are imported here too: for the local pool at once, beside
+    the fork server's start; for Dask once its workers have work (``DaskExecutor``), since
+    the workers of a running cluster are warm and the first tasks wait on nothing else."""
     from pipeline.run import executors
 
     if batch is not None and kind != "dask":
@@ -84,7 +88,13 @@ def make_executor(kind: str, scheduler: str | None, jobs: int | None, runs: Sequ
 
         initializer = functools.partial(warm_up, warm_up_runs(runs))
     return executors.make_executor(kind, scheduler, jobs, len(runs), retries, initializer=initializer, batch=batch,
-                                   preload=_preload(record))
+                                   preload=_preload(record), while_waiting=load_table_libraries)
+
+
+def load_table_libraries() -> None:
+    """Import what the tables need (pandas, pyarrow): a third of a second of this process's time."""
+    import pandas  # noqa: F401
+    import pyarrow.parquet  # noqa: F401
 
 
 def start_local_pool(kind: str, jobs: int | None, record: bool = False) -> None:

@@ -95,10 +95,6 @@ def simulate(
         raise InputError("no runs selected")
     target = out_dir or Path("runs") / st.name
     ex = make_executor(executor, scheduler, jobs, st.runs, retries, batch, record=record or streamed)
-    # after the workers' fork server is started: these imports (pandas above all, for the
-    # tables) take this process's time while the server loads the kernels on another core
-    import pandas  # noqa: F401
-    import pyarrow.parquet  # noqa: F401
 
     from pipeline.cli.progress import run_with_progress
     from pipeline.run.runner import Outputs

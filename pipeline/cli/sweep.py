@@ -70,10 +70,6 @@ def sweep(
         st = sweep_study(study, parsed, seeds, overrides(sets))
     target = out_dir or Path("runs") / st.name
     ex = make_executor(executor, scheduler, jobs, st.runs, retries, batch, record=record)
-    # after the workers' fork server is started: these imports (pandas above all, for the
-    # tables) take this process's time while the server loads the kernels on another core
-    import pandas  # noqa: F401
-    import pyarrow.parquet  # noqa: F401
 
     from pipeline.cli.progress import run_with_progress
     from pipeline.run.runner import Outputs

@@ -276,12 +276,19 @@ class DaskExecutor:
     rescheduling, which skips the finished ones, or by a new batch). Results come in
     completion order; the runner restores study order. ``report_every_s`` trades scheduler
     messages against the work a dead worker takes with it (its unsent group of outcomes).
+
+    ``while_waiting`` is called once, in this process, as soon as every worker has a full batch
+    ahead of it (the first, one-run batches that measure the run time are back): work of the
+    caller's that need not delay the first tasks. On a running cluster nothing else delays
+    them, so the client's own start (importing the table libraries, a third of a second) is
+    better spent there than before the first task.
     """
 
     def __init__(self, address: str | None = None, jobs: int | None = None, retries: int = 3,
                  batch: int | None = None, target_s: float = 1.0, initializer: Callable[[], None] | None = None,
-                 report_every_s: float = REPORT_EVERY_S):
+                 report_every_s: float = REPORT_EVERY_S, while_waiting: Callable[[], None] | None = None):
         self.address = address
+        self.while_waiting = while_waiting
         self.report_every_s = report_every_s
         self.initializer = initializer
         self.jobs = jobs or default_jobs()
@@ -333,6 +340,8 @@ class DaskExecutor:
         rechecked: set[Any] = set()
         published, last_publish = 0, time.monotonic()
         done_var.set([])  # a batch that finds no variable would wait for one
+        probes: set[Any] = set()  # batches sized before any run time was known
+        while_waiting = self.while_waiting
 
         def fail_or_retry(i: int, exc: BaseException) -> bool:
             """True if run i is given up (report it), False if it goes back in the queue."""
@@ -350,6 +359,11 @@ class DaskExecutor:
                     fut = client.submit(_dask_batch, fn, [(i, items[i]) for i in idx], queue.name, done_var.name,
                                         self.report_every_s, pure=False)
                     in_flight[fut] = idx
+                    if sizer.count == 0:
+                        probes.add(fut)
+                if while_waiting is not None and sizer.count and probes.isdisjoint(in_flight):
+                    while_waiting()
+                    while_waiting = None
                 with contextlib.suppress(TimeoutError):  # no batch finished: read the queue anyway
                     dask_wait(list(in_flight), timeout=max(self.report_every_s, 0.01), return_when="FIRST_COMPLETED")
                 finished = [f for f in in_flight if f.done()]
@@ -393,24 +407,32 @@ EXECUTORS = ("local", "dask")
 
 def make_executor(kind: str, scheduler: str | None = None, jobs: int | None = None, n_runs: int = 2,
                   retries: int = 3, initializer: Callable[[], None] | None = None,
-                  batch: int | None = None, preload: Sequence[str] = ()) -> Executor:
+                  batch: int | None = None, preload: Sequence[str] = (),
+                  while_waiting: Callable[[], None] | None = None) -> Executor:
     """The executor a command line asks for, already started (``local`` with one job, or one run
     and no ``preload``, runs inline).
 
     ``initializer`` runs once before work starts: in this process (one run inline), in every
     local worker, or on every Dask worker before its first task. ``preload``: the modules
-    the local pool's fork server imports (see ``LocalExecutor``).
+    the local pool's fork server imports (see ``LocalExecutor``). ``while_waiting``: see
+    ``DaskExecutor``; any other executor calls it at once.
     """
     if kind not in EXECUTORS:
         raise InputError(f"--executor {kind}: expected one of {', '.join(EXECUTORS)}")
     if scheduler and kind != "dask":
         raise InputError("--scheduler: only with --executor dask")
     if kind == "dask":
-        return DaskExecutor(scheduler, jobs, retries, batch=batch, initializer=initializer)
+        return DaskExecutor(scheduler, jobs, retries, batch=batch, initializer=initializer,
+                            while_waiting=while_waiting)
+    ex: Executor
     if jobs == 1 or (n_runs <= 1 and not preload):
         if initializer is not None:
             initializer()
-        return InlineExecutor()
-    # one run, too, goes to a worker when a fork server warms one up: the warm-up then runs
-    # beside this process's own start instead of after it (1.30 s a command, against 1.61 s inline)
-    return LocalExecutor(min(jobs or default_jobs(), max(1, n_runs)), initializer, preload=preload).start()
+        ex = InlineExecutor()
+    else:
+        # one run, too, goes to a worker when a fork server warms one up: the warm-up then runs
+        # beside this process's own start instead of after it (1.30 s a command, against 1.61 s inline)
+        ex = LocalExecutor(min(jobs or default_jobs(), max(1, n_runs)), initializer, preload=preload).start()
+    if while_waiting is not None:  # after the fork server starts: beside its loading the kernels
+        while_waiting()
+    return ex
