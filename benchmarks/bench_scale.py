@@ -355,6 +355,21 @@ def main() -> None:
               "0.721 after, the median overhead (wall - sum of compute_s / cores) 2.06 s and 1.82 s, lower in every "
               "pair (by 0.20-0.68 s). The tables after the last run took 0.13-0.15 s instead of 0.29-0.46 s "
               "(timestamps in a traced sweep); a run's record crosses from the worker as a few byte strings.",
+              "- 2026-12-21 14:16, the full run after that change and before the Dask client's import of the table "
+              "libraries moved after its first tasks (adbf408): `--help` 0.172 s, the 600-run sweep 4.19 s on the "
+              "local pool (efficiency 0.73); Dask with the settings 1.11x (median 1.11; rounds 1.13, 1.07, 1.09, "
+              "1.11, 1.11), with the defaults 1.14x (median 1.12); a one-run study 0.79 s, the 2400-run sweep's "
+              "efficiency 0.86, a warm session's 0.90; the 10 500-run sweep at 151.2 runs/s on Dask (160.6 on the "
+              "local pool), a client peak of 274 MB.",
+              "- 2026-12-21 14:25-14:29, that move: 8 alternating pairs of Dask sweeps on one running cluster with "
+              "the settings, a client of 173399e against one of the change: median 4.80 s against 4.60 s, faster "
+              "in 7 of 8 pairs. The local pool's import was already beside the fork server's start and did not "
+              "move (`ab_overhead.py HEAD --pairs 4`: median efficiency 0.734 and 0.737).",
+              "- 2026-12-21 14:45 (`--skip-big`, the code of the full run above, seven minutes after it; the VM's "
+              "fastest hour that day, `--help` 0.149 s): the 600-run sweep 3.70 s on the local pool (efficiency "
+              "0.77); Dask with the settings 1.11x (median 1.08; rounds 1.08, 1.12, 1.09, 1.07, 1.07), with the "
+              "defaults 1.11x (median 1.07; rounds 1.07, 1.13, 1.09, 1.07, 1.06); a one-run study 0.69 s, the "
+              "2400-run sweep's efficiency 0.87, a warm session's 0.90.",
               ""]
     (HERE / "scale.md").write_text("\n".join(lines) + "\n")
     print(f"written {HERE / 'scale.md'}")
