@@ -362,8 +362,10 @@ def main() -> None:
               "efficiency 0.86, a warm session's 0.90; the 10 500-run sweep at 151.2 runs/s on Dask (160.6 on the "
               "local pool), a client peak of 274 MB.",
               "- 2026-12-21 14:25-14:29, that move: 8 alternating pairs of Dask sweeps on one running cluster with "
-              "the settings, a client of 173399e against one of the change: median 4.80 s against 4.60 s, faster "
-              "in 7 of 8 pairs. The local pool's import was already beside the fork server's start and did not "
+              "the settings, a client of 173399e against one of the change (a scratch copy of what is now "
+              "`benchmarks/ab_dask.py`): median 4.80 s against 4.60 s, faster in 7 of 8 pairs; at 15:05 "
+              "`python benchmarks/ab_dask.py 173399e --pairs 3` gave 4.98 s against 4.93 s, faster in 3 of 3 "
+              "(by 0.29, 0.05, 0.25 s). The local pool's import was already beside the fork server's start and did not "
               "move (`ab_overhead.py HEAD --pairs 4`: median efficiency 0.734 and 0.737).",
               "- 2026-12-21 14:45 (`--skip-big`, the code of the full run above, seven minutes after it; the VM's "
               "fastest hour that day, `--help` 0.149 s): the 600-run sweep 3.70 s on the local pool (efficiency "
