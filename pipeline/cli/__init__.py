@@ -8,6 +8,7 @@ as one line on stderr with exit status 2 (:func:`pipeline.cli.common.user_errors
 from __future__ import annotations
 
 import atexit
+import inspect
 import os
 import sys
 
@@ -23,15 +24,21 @@ app = typer.Typer(
     pretty_exceptions_show_locals=False,
     add_completion=False,
 )
-app.command()(simulate.simulate)
-app.command()(sweep.sweep)
-app.command()(log.log)
-app.command()(view.view)
-app.command()(compare.compare)
-app.command()(serve.serve)
-app.command()(analyse.analyse)
-app.command()(info.policies)
-app.command()(info.studies)
+
+
+def reflow(doc: str | None) -> str:
+    """A docstring as paragraphs of one line each, for rich to wrap to the terminal.
+
+    Rich help keeps a docstring's line breaks, so source lines wrapped at 100 columns broke
+    again at 80 and came out ragged.
+    """
+    paragraphs = inspect.cleandoc(doc or "").split("\n\n")
+    return "\n\n".join(" ".join(line.strip() for line in p.splitlines()) for p in paragraphs)
+
+
+for command in (simulate.simulate, sweep.sweep, log.log, view.view, compare.compare, serve.serve,
+                analyse.analyse, info.policies, info.studies):
+    app.command(help=reflow(command.__doc__))(command)
 
 
 def main() -> None:  # pragma: no cover - the console script

@@ -16,13 +16,15 @@ if TYPE_CHECKING:
 @user_errors
 def analyse(
     study_dir: Annotated[Path, typer.Argument(help="A study directory written by `simulate`, e.g. runs/paper.")],
-    out_dir: Annotated[Path | None, typer.Option("--out", "-o", help="Output directory [default: STUDY_DIR/analysis].")] = None,
+    out_dir: Annotated[Path | None, typer.Option("--out", "-o", help="Output directory \\[default: STUDY_DIR/analysis].")] = None,
     figures: Annotated[bool, typer.Option("--figures/--no-figures", help="Draw the figures (PNG).")] = True,
     print_only: Annotated[bool, typer.Option("--print-only", help="Print the summary, write nothing.")] = False,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="Print nothing but errors.")] = False,
 ) -> None:
-    """Per-goal statistics of a study from its Parquet tables: success rate (95 % CI), npl, rpl,
-    switches, positioning inaccuracy (final and after 3 switches per part), terminations.
+    """Per-goal statistics of a study from its Parquet tables, with figures.
+
+    Success rate (95 % CI), npl, rpl, switches, positioning inaccuracy (final and after 3
+    switches per part), terminations.
 
     Writes summary.parquet/.csv, metrics.json, trends.csv, failures.csv and figures/*.png
     under [bold]STUDY_DIR/analysis/[/bold].
