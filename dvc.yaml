@@ -55,7 +55,7 @@ stages:
           persist: true  # not restorable from the run cache (see the top of this file)
 
   analyse:
-    cmd: python -m pipeline analyse runs/${study} --out runs/${study}/analysis
+    cmd: python -m pipeline analyse runs/${study} --out runs/${study}/analysis -q  # `make reproduce` prints the summary
     deps:
       - pipeline
       - runs/${study}/runs.parquet

@@ -284,3 +284,10 @@ def test_frame_moments_start_moves_end(mixed_study):
     fig = frames.frame_strip(tables, rid, n_frames=6)
     assert len([ax for ax in fig.axes if ax.patches]) == len(m)
     assert math.isclose(frames.state_at(tables.states(rid), 10**9)["step"], tables.states(rid)["step"].max())
+
+
+def test_a_single_runs_spread_is_left_out_not_printed_as_nan():
+    from pipeline.cli.common import mean_std
+
+    assert mean_std({"npl_mean": 4.5612, "npl_std": 0.7612}, "npl") == "4.56 ± 0.76"
+    assert mean_std({"npl_mean": 4.5612, "npl_std": math.nan}, "npl") == "4.56"

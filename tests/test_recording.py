@@ -558,6 +558,22 @@ def test_view_refuses_stale_recordings(study, tmp_path):
     assert not shot.exists()
 
 
+def test_a_missing_recording_names_the_command_that_can_make_it(study, tmp_path):
+    """With the states kept, `log` makes the recording; without them only a new simulation can,
+    so the hint must not send the user to a `log` that fails."""
+    d = tmp_path / "s"
+    shutil.copytree(study, d, ignore=shutil.ignore_patterns("recordings"))
+    shot = tmp_path / "x.png"
+    msg = one_line_error(cli("view", d / "a-00", "--screenshot", shot))
+    assert f"`disk-assembly log {d} --run a-00`, then `disk-assembly view {d / 'a-00'}`" in msg
+    (d / "states" / "a-00.parquet").unlink()
+    msg = one_line_error(cli("view", d / "a-00", "--screenshot", shot))
+    assert "disk-assembly log" not in msg and "--states --record" in msg
+    assert "--states" in one_line_error(cli("log", d, "--run", "a-00", "-q"))
+    assert viewers.replay_hint(study, list(RUNS), "X") == "`X`"
+    assert not shot.exists()
+
+
 def seg_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Distance of points p (k, 2) to the segment a-b."""
     d = b - a

@@ -57,13 +57,14 @@ def test_several_runs_screenshot_waits_for_loading_and_shows_the_list(tmp_path):
     r = runner.invoke(app, ["simulate", "--study", "smoke", "--starts", "2", "--out", str(out), "-q"])
     assert r.exit_code == 0, r.output
     png = tmp_path / "shots" / "study.png"
-    r = runner.invoke(app, ["view", str(out), "--goal", "a", "--screenshot", str(png)])
+    r = runner.invoke(app, ["view", str(out), "--goal", "a", "--screenshot", str(png), "--size", "1400x800"])
     if r.exit_code != 0 and "headless viewer did not start" in r.output and not os.environ.get("CI"):
         pytest.skip("no software Vulkan (mesa-vulkan-drivers); CI runs this test")
     assert r.exit_code == 0, r.output
     assert [p.name for p in png.parent.iterdir()] == ["study.png"]
     img = np.asarray(Image.open(png).convert("RGB"))
     h, w, _ = img.shape
+    assert (w, h) == (1400, 800)  # --size holds for several runs too (the headless viewer renders at scale 1)
     workspace = img[h // 10 : 9 * h // 10, w // 8 : w // 2]
     green = (workspace[..., 1] > 150) & (workspace[..., 0] < 120) & (workspace[..., 2] < 140)
     assert green.sum() > 500, "no assembled (green) parts: no run was shown"

@@ -117,3 +117,11 @@ def test_most_different_instances_for_compare():
     top = most_different(runs)
     assert top["instance"].tolist()[:2] == ["a-01", "a-00"] and top["spread"].tolist()[:2] == [30, 10]
     assert most_different(runs.assign(policy="corrected")).empty
+
+
+def test_analyse_points_a_sweep_without_states_at_a_new_simulation(sweeps, tmp_path):
+    """The sweep kept no states, so `compare` (which needs recordings) needs the sweep again."""
+    r = runner.invoke(app, ["analyse", str(sweeps / "policies"), "--print-only"], terminal_width=400)
+    assert r.exit_code == 0, r.output
+    hints = [line for line in r.stdout.splitlines() if line.startswith("policies differ most on")]
+    assert hints and all("--states --record" in h and "disk-assembly log" not in h for h in hints)

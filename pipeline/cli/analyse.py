@@ -65,14 +65,18 @@ def _print(result: Analysis) -> None:
     rises = [f"{m} (p={p:.2g})" for m, p, w in zip(t["metric"], t["p_value"], t["worsens"], strict=True) if w]
     out.print("rises with difficulty (one-sided, shared starts): " + (", ".join(rises) or "none"), highlight=False,
               soft_wrap=True)
-    from pipeline.analysis.instances import most_different
+    from pipeline.analysis.instances import instance_of, most_different
+    from pipeline.sinks.viewers import replay_hint
 
     d = result.tables.directory
-    for _, m in most_different(result.tables.runs).iterrows():
+    runs = result.tables.runs
+    for _, m in most_different(runs).iterrows():
+        ids = [r for r in runs["run_id"].astype(str) if instance_of(r) == m["instance"]]
+        compare = f"disk-assembly compare {d} --run {m['instance']} --by policy --out {m['instance']}.rrd"
         out.print(f"policies differ most on {m['instance']} (switches {m['low']:g}-{m['high']:g}): replay them side "
-                  f"by side with `disk-assembly compare {d} --run {m['instance']} --by policy --out {m['instance']}.rrd`",
-                  highlight=False, soft_wrap=True)
+                  f"by side with {replay_hint(d, ids, compare)}", highlight=False, soft_wrap=True)
     for _, f in result.failures.iterrows():
+        view = f"disk-assembly view {d / f['run_id']}"
         out.print(f"not assembled: {f['run_id']} ({f['termination']}, {f['switches']} switches; off goal: "
                   f"{f['off_goal'] or '-'}; last: {f['last_block'] or '-'}); see it with "
-                  f"`disk-assembly view {result.tables.directory / f['run_id']}`", highlight=False, soft_wrap=True)
+                  f"{replay_hint(d, [str(f['run_id'])], view)}", highlight=False, soft_wrap=True)

@@ -41,8 +41,10 @@ def overrides(sets: list[str] | None) -> dict[str, Any]:
 
 
 def mean_std(row: Any, metric: str, fmt: str = ".3g") -> str:
-    """``mean ± std`` of a summary row's ``<metric>_mean`` and ``<metric>_std``."""
-    return f"{row[metric + '_mean']:{fmt}} ± {row[metric + '_std']:.2g}"
+    """``mean ± std`` of a summary row's ``<metric>_mean`` and ``<metric>_std``; the mean alone for
+    a single run, whose std is undefined (not ``± nan``)."""
+    mean, std = row[metric + "_mean"], row[metric + "_std"]
+    return f"{mean:{fmt}}" if std != std else f"{mean:{fmt}} ± {std:.2g}"
 
 
 # ---------------------------------------------------------------- options shared by simulate and sweep

@@ -43,7 +43,7 @@ def sweep(
     batch: BatchOpt = None,
     fresh: FreshOpt = False,
     states: Annotated[bool, typer.Option("--states/--no-states", help="Write the per-step states tables.")] = False,
-    record: Annotated[bool, typer.Option("--record/--no-record", help="Write a Rerun recording per run (needs no --states; `disk-assembly log` can make them later from states tables).")] = False,
+    record: Annotated[bool, typer.Option("--record/--no-record", help="Write a Rerun recording per run (works without --states; `disk-assembly log` can make them later only from kept states tables).")] = False,
     quiet: QuietOpt = False,
 ) -> None:
     """Run a study at every point of a parameter grid into [bold]one[/bold] set of tables.

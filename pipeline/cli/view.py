@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 from typing import Annotated
 
@@ -21,7 +22,7 @@ def view(
         "--goal", help="With a study directory: every run of this goal (repeatable).")] = None,
     shot: Annotated[Path | None, typer.Option(
         "--screenshot", metavar="FILE.png", help="Render headless to a PNG (needs xvfb-run) instead of opening a window.")] = None,
-    size: Annotated[str, typer.Option("--size", help="Window size of the viewer, WIDTHxHEIGHT.")] = "1600x900",
+    size: Annotated[str, typer.Option("--size", help="Window size of the viewer, WIDTHxHEIGHT in points (a one-run --screenshot has twice as many pixels each way: the viewer renders at scale 2 under Xvfb).")] = "1600x900",
     web: Annotated[bool, typer.Option("--web", help="Serve the web viewer instead of opening a window (no display needed).")] = False,
     bind: Annotated[str, typer.Option("--bind", help="Address the viewer's server listens on.")] = "127.0.0.1",
     web_port: Annotated[int, typer.Option("--web-port", min=1, max=65535, help="HTTP port of --web.")] = 9090,
@@ -60,9 +61,9 @@ def view(
     if shot is not None:
         if shot.suffix.lower() != ".png":
             raise InputError(f"--screenshot {shot}: expected a .png file name")
-        if len(paths) > 1:  # a headless viewer, shot once it has loaded them all (1920x1080)
+        if len(paths) > 1:  # a headless viewer, shot once it has loaded them all
             with tempfile.TemporaryDirectory(prefix="disk-assembly-view-") as d:
-                viewers.screenshot_many(paths, viewers.layout_file(target, Path(d)), shot)
+                viewers.screenshot_many(paths, viewers.layout_file(target, Path(d)), shot, size=(w, h))
         else:
             viewers.screenshot(path, shot, size=(w, h))
         err.print(f"wrote {shot}", highlight=False)
@@ -79,8 +80,6 @@ def view(
         err.print(f"web viewer: {url}  (press Ctrl-C to stop)", highlight=False, soft_wrap=True)
         cmd = [exe, "--serve-web", "--bind", bind, "--port", str(port), "--web-viewer-port", str(inner), *inputs]
     else:
-        import os
-
         if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
             scratch.cleanup()
             raise InputError("no display (DISPLAY is not set): use --web, or --screenshot FILE.png")
@@ -89,7 +88,9 @@ def view(
     if len(paths) > 1:
         err.print(f"opening {len(paths)} runs of {target}", highlight=False)
     try:
-        rc = subprocess.call(cmd, env=viewers.viewer_env())
+        # the web viewer's INFO lines name its private port, not the URL printed above
+        env = {**viewers.viewer_env(), "RUST_LOG": os.environ.get("RUST_LOG", "warn")} if web else viewers.viewer_env()
+        rc = subprocess.call(cmd, env=env)
     except KeyboardInterrupt:
         rc = 0
     finally:

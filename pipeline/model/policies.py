@@ -25,7 +25,8 @@ class Policy:
 POLICIES: dict[str, Policy] = {
     p.name: p
     for p in (
-        Policy("corrected", "The paper's scheme with the fixes of notes/paper.md (the default).", {}),
+        Policy("corrected", "The paper's scheme with the fixes in the README's table 'where the printed paper "
+               "needed fixing' (the default).", {}),
         Policy("printed", "beta_m exactly as printed: robot factor (r-b_i).(b_m-b_i)-rho_ri^2, product over all i.",
                {"variant": "printed"}),
         Policy("bounded", "Rimon-Koditschek bounded form gamma/(gamma^k+beta)^(1/k) for phi, phi_m and psi_m.",

@@ -80,7 +80,7 @@ def plan_log(study_dir: Path, run_ids: list[str] | None = None, out_dir: Path | 
         states_path = study_dir / "states" / f"{rid}.parquet"
         if require_states and not states_path.exists():
             raise InputError(f"{states_path}: missing; the study was simulated with --no-states, so there is "
-                             "nothing to record (simulate it again with --states)")
+                             "nothing to record (run the `simulate` or `sweep` that wrote it again with --states)")
         if rid not in by_body:
             raise InputError(f"{study_dir / 'bodies.parquet'}: no bodies for run {rid}")
         row = {k: python_value(v) for k, v in rows.loc[rid].to_dict().items()}

@@ -196,6 +196,21 @@ def serve_until_interrupted(proc: subprocess.Popen[bytes], grpc: str, say: Calla
         _stop(proc)
 
 
+def replay_hint(study_dir: Path, run_ids: list[str], then: str) -> str:
+    """How to get ``then`` (a command showing the runs) working from what ``study_dir`` holds.
+
+    A hint that names a command which can only fail (a viewer on a recording never made, ``log``
+    without states) sends the user round in circles, so the hint says what is missing first.
+    """
+    if all((study_dir / "recordings" / f"{r}.rrd").exists() for r in run_ids):
+        return f"`{then}`"
+    if all((study_dir / "states" / f"{r}.parquet").exists() for r in run_ids):
+        only = "".join(f" --run {r}" for r in run_ids)
+        return f"`disk-assembly log {study_dir}{only}`, then `{then}`"
+    return (f"`{then}` once recorded: {study_dir} kept no states, so run the `simulate` or `sweep` "
+            "that wrote it again with --states --record (its runs are simulated again)")
+
+
 def resolve_recording(target: Path, run_id: str | None = None, *, fresh: bool = True) -> Path:
     """A recording from ``RUN.rrd``, ``STUDY_DIR --run RUN_ID`` or ``STUDY_DIR/RUN_ID``; checked readable
     and (``fresh``) matching its study's tables, if it is in a study directory."""
@@ -225,7 +240,8 @@ def resolve_recording(target: Path, run_id: str | None = None, *, fresh: bool = 
                 known = set(io.read_table(study_dir / "runs.parquet")["run_id"].astype(str))
             if known and rid not in known:
                 raise InputError(f"{rid}: no such run in {study_dir}")
-            raise InputError(f"{path}: missing; make it with `disk-assembly log {study_dir} --run {rid}`")
+            view = f"disk-assembly view {study_dir / rid}"
+            raise InputError(f"{path}: missing; make it with {replay_hint(study_dir, [rid], view)}")
     check_recording(path)
     if fresh:
         from pipeline.sinks.logstage import check_fresh  # not at the top: rerun only when needed
@@ -393,7 +409,8 @@ def resolve_study_recordings(study_dir: Path, run_ids: list[str] | None = None,
     for rid in chosen:
         path = study_dir / "recordings" / f"{rid}.rrd"
         if not path.exists():
-            raise InputError(f"{path}: missing; make it with `disk-assembly log {study_dir} --run {rid}`")
+            view = f"disk-assembly view {study_dir / rid}"
+            raise InputError(f"{path}: missing; make it with {replay_hint(study_dir, [rid], view)}")
         paths.append(path)
     from pipeline.sinks.logstage import stale_recordings
 
@@ -418,7 +435,8 @@ def layout_file(study_dir: Path, directory: Path) -> Path:
     return path
 
 
-def screenshot_many(recordings: list[Path], layout: Path | None, png: Path, *, timeout: float = 180.0) -> None:
+def screenshot_many(recordings: list[Path], layout: Path | None, png: Path, *,
+                    size: tuple[int, int] | None = None, timeout: float = 180.0) -> None:
     """Render several recordings, loaded in one headless viewer (software Vulkan, no X display),
     to ``png``, once the viewer reports that nothing is loading any more (no fixed delay)."""
     def load(vc: Any) -> None:
@@ -432,11 +450,12 @@ def screenshot_many(recordings: list[Path], layout: Path | None, png: Path, *, t
         bp.setdefault("/blueprint_panel", {}).setdefault("PanelBlueprint", {})["state"] = "Expanded"
         vc.set_blueprint(bp, of="recording")
 
-    headless_screenshot(load, png, expect=len(recordings), then=show_list, timeout=timeout)
+    headless_screenshot(load, png, expect=len(recordings), then=show_list, size=size, timeout=timeout)
 
 
 def headless_screenshot(load: Callable[[Any], None], png: Path, *, expect: int = 0,
-                        then: Callable[[Any], None] | None = None, timeout: float = 180.0) -> None:
+                        then: Callable[[Any], None] | None = None, size: tuple[int, int] | None = None,
+                        timeout: float = 180.0) -> None:
     """Start a headless viewer on 127.0.0.1, ``load(client)``, wait until it reports nothing loading
     (and ``expect`` recordings), ``then(client)``, and save its screenshot to ``png`` (atomically)."""
     from rerun.experimental import ViewerClient
@@ -448,6 +467,8 @@ def headless_screenshot(load: Callable[[Any], None], png: Path, *, expect: int =
     with io.atomic_path(png, suffix=".tmp.png") as tmp, tempfile.TemporaryDirectory(prefix="rerun-xdg-") as xdg:
         # started here rather than by ViewerClient.spawn, which listens on every interface
         cmd = [viewer_executable(), "--headless", "--hide-welcome-screen", "--bind", "127.0.0.1", "--port", str(port)]
+        if size is not None:  # else the headless viewer's own 1920x1080
+            cmd += ["--window-size", f"{size[0]}x{size[1]}"]
         proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                                 env={**viewer_env(), "XDG_RUNTIME_DIR": xdg})
         deadline = time.monotonic() + 30
