@@ -126,4 +126,5 @@ def read_table(path: Path) -> pd.DataFrame:
     try:
         return pd.read_parquet(path)
     except (OSError, pa.ArrowException, ValueError) as exc:
-        raise InputError(f"{path}: not a readable Parquet table ({str(exc).splitlines()[0]})") from None
+        raise InputError(f"{path}: not a readable Parquet table ({str(exc).splitlines()[0]}); if a study wrote "
+                         "it, delete it and run the `simulate` or `sweep` that did again, which remakes it") from None

@@ -34,3 +34,16 @@ def test_a_study_written_by_the_console_script_is_whole(tmp_path):
     runs = pd.read_parquet(out / "runs.parquet")
     assert len(runs) == len(list((out / "states").glob("*.parquet"))) > 0
     assert not [p for p in out.rglob("*.tmp")]
+
+
+def test_a_path_the_file_system_refuses_is_one_line_not_a_traceback(tmp_path):
+    afile = tmp_path / "afile"
+    afile.write_text("mine")
+    for args in (["simulate", "--study", "smoke", "--run", "a-00", "--out", str(afile)],
+                 ["simulate", "--study", "smoke", "--run", "a-00", "--out", str(afile / "sub")],
+                 ["analyse", str(afile / "nope"), "--out", str(afile)]):
+        r = cli(*args)
+        lines = r.stderr.strip().splitlines()
+        assert r.returncode == 2 and len(lines) == 1 and lines[0].startswith("error:"), (args, r.stderr)
+        assert "Traceback" not in r.stderr
+    assert afile.read_text() == "mine"

@@ -118,6 +118,10 @@ def test_bad_input_and_stale(study, tmp_path):
     import shutil
 
     shutil.copytree(study, d)
+    before = (d / "recordings" / "a-00.rrd").read_bytes()
+    for out in (d / "recordings" / "a-00.rrd", d / "recordings" / "both.rrd"):
+        assert "recordings/" in one_line(cli("compare", d / "a-00", d / "f-00", "--out", out))
+    assert (d / "recordings" / "a-00.rrd").read_bytes() == before and not (d / "recordings" / "both.rrd").exists()
     shutil.copy(d / "recordings" / "f-00.rrd", d / "recordings" / "a-00.rrd")
     msg = one_line(cli("compare", d / "a-00", d / "f-00", "--out", tmp_path / "x.rrd"))
     assert "stale" in msg and "--run a-00" in msg

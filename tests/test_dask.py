@@ -264,3 +264,26 @@ def test_the_clients_own_work_waits_for_the_workers_to_have_theirs(cluster):
         yielded.append(result)
     assert sorted(yielded) == list(range(80))
     assert len(calls) == 1 and 2 * 2 <= calls[0] < 80, calls
+
+
+def test_an_address_without_a_dask_scheduler_is_one_line_not_a_hang():
+    """A server that accepts the connection and never answers Dask's handshake held the client
+    forever (Client's timeout covers the TCP connect only)."""
+    import socket
+
+    from distributed import Client
+
+    from pipeline.errors import InputError
+    from pipeline.run.executors import _connect
+
+    with socket.socket() as silent:
+        silent.bind(("127.0.0.1", 0))
+        silent.listen()
+        address = f"tcp://127.0.0.1:{silent.getsockname()[1]}"
+        t0 = time.monotonic()
+        with pytest.raises(InputError, match=r"no Dask scheduler answered within 6 s"):
+            _connect(Client, address, timeout_s=1)
+        assert time.monotonic() - t0 < 30
+    for bad, why in (("garbage", "missing port"), ("http://127.0.0.1:1", "unknown address scheme")):
+        with pytest.raises(InputError, match=rf"^--scheduler {bad}: cannot connect \(.*{why}"):
+            _connect(Client, bad, timeout_s=1)

@@ -119,3 +119,26 @@ def test_missing_file_and_bad_options(tmp_path):
     assert r.exit_code == 2 and "expected a float" in r.stderr
     r = runner.invoke(app, ["simulate", "--study", "smoke", "--goal", "z", "--out", str(tmp_path / "o")])
     assert r.exit_code == 2 and "not a goal" in r.stderr
+
+
+@pytest.mark.parametrize("name", ["../../escaped", "a/b", ".hidden", "..", 42, ""])
+def test_a_name_that_is_not_a_plain_file_name_is_refused(name, tmp_path):
+    """Names become file names under --out: none may point outside it or hide among temporary files."""
+    from pipeline.model.problem import check_name
+    from pipeline.model.sweep import load_sweep
+
+    with pytest.raises(InputError, match=r"^name: expected a non-empty string without '/'"):
+        check_name(name)
+    f = tmp_path / "s.yaml"
+    f.write_text(f"study: smoke\nname: {name!r}\ngrid:\n  k3: [16]\n")
+    with pytest.raises(InputError, match=r"^s.yaml: name: expected"):
+        load_sweep(f)
+
+
+def test_a_count_too_large_for_the_kernels_is_an_input_error(tmp_path):
+    r = CliRunner().invoke(app, ["simulate", "--study", "smoke", "--run", "a-00", "--out", str(tmp_path / "s"),
+                                 "--set", "max_steps=99999999999999999999"])
+    assert r.exit_code == 2 and r.stderr.startswith("error: params.max_steps: must be at most"), r.output
+    assert not (tmp_path / "s").exists()
+    r = CliRunner().invoke(app, ["simulate", "--study", "smoke", "--set", "max_steps=x"])
+    assert r.exit_code == 2 and "expected an int," in r.stderr

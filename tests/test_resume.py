@@ -88,3 +88,29 @@ def test_a_ctrl_c_swallowed_mid_run_still_stops_the_study():
         with pytest.raises(KeyboardInterrupt):
             check()
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+
+
+def test_a_study_leaves_what_it_did_not_write_alone(tmp_path, warm):
+    """--fresh empties only a directory a study wrote; the clean-up of cut-off writes looks only
+    where a study writes (a user's `.notes.tmp` deeper down is not one of them)."""
+    from typer.testing import CliRunner
+
+    from pipeline.cli import app
+
+    project = tmp_path / "project"
+    (project / "recordings").mkdir(parents=True)
+    (project / "recordings" / "mine.rrd").write_text("x")
+    (project / "notes" / "deep").mkdir(parents=True)
+    (project / "notes" / "deep" / ".draft.tmp").write_text("x")
+    args = ["simulate", "--study", "smoke", "--run", "a-00", "--no-record", "-q", "-j", "1", "--out", str(project)]
+    r = CliRunner().invoke(app, [*args, "--fresh"])
+    assert r.exit_code == 2 and "not a study directory" in r.stderr, r.output
+    assert (project / "recordings" / "mine.rrd").exists()
+    r = CliRunner().invoke(app, args)
+    assert r.exit_code == 0, r.output
+    assert (project / "notes" / "deep" / ".draft.tmp").exists() and (project / "runs.parquet").exists()
+    (project / "states" / ".a-00.parquet.x.tmp").write_text("cut off")
+    r = CliRunner().invoke(app, [*args, "--fresh"])  # now it is a study directory
+    assert r.exit_code == 0, r.output
+    assert not (project / "recordings").exists() or not (project / "recordings" / "mine.rrd").exists()
+    assert not list((project / "states").glob(".*.tmp"))

@@ -61,6 +61,12 @@ def test_serve_refuses_stale_recordings(study, tmp_path):
     assert len(r.stderr.strip().splitlines()) == 1
 
 
+def test_serve_names_a_bind_address_it_cannot_use(study):
+    r = runner.invoke(app, ["serve", str(study), "--bind", "nohost.invalid", "--port", "0"])
+    assert r.exit_code == 2 and r.stderr.startswith("error: --bind nohost.invalid:"), r.output
+    assert len(r.stderr.strip().splitlines()) == 1
+
+
 def test_serve_command_prints_the_address_and_listens_on_localhost(study):
     port = free_port()
     proc = subprocess.Popen([sys.executable, "-m", "pipeline", "serve", str(study), "--port", str(port)],

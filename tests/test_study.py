@@ -77,7 +77,7 @@ def test_a_different_study_is_not_mixed_in(tmp_path, warm):
 
     st = load_study("smoke").select(max_starts=1)
     run_study(st, Outputs(tmp_path / "a"))
-    with pytest.raises(InputError, match="different study, parameters or engine version"):
+    with pytest.raises(InputError, match="different study, selection of its runs"):
         run_study(load_study("smoke", {"k3": 30.0}).select(max_starts=1), Outputs(tmp_path / "a"))
     out = run_study(load_study("smoke", {"k3": 30.0}).select(max_starts=1), Outputs(tmp_path / "a"), fresh=True)
     assert out.computed == 2
@@ -156,3 +156,34 @@ def test_the_warm_up_compiles_what_the_studys_policies_call():
     for spec in runs:
         solve(spec.problem, dataclasses.replace(spec.params, switch_budget=6))
     assert signatures() == before
+
+
+def test_a_sweeps_fixed_overrides_hold_at_every_point_and_its_labels_are_unique():
+    """--set is "a fixed override for every point": a grid policy's preset must not undo it."""
+    from pipeline.errors import InputError
+    from pipeline.model.sweep import sweep_study
+
+    st = sweep_study("smoke", {"policy": ["corrected", "sequenced"]}, 1, {"switch_budget": 50})
+    assert {r.params.policy for r in st.runs} == {"corrected", "sequenced"}
+    assert {r.params.switch_budget for r in st.runs} == {50}
+    seq = next(r.params for r in st.runs if r.params.policy == "sequenced")
+    assert seq.k3 == load_study("smoke").params.replace(policy="sequenced").k3  # the rest of its preset holds
+    with pytest.raises(InputError, match=r"^--set k3 and --grid k3: give it in one of them$"):
+        sweep_study("smoke", {"k3": [16.0, 24.0]}, 1, {"k3": 32.0})
+    with pytest.raises(InputError, match=r"^--grid k3: 24.0000001 and 24.0000002 would share the point label k3=24"):
+        sweep_study("smoke", {"k3": [24.0000001, 24.0000002]}, 1)
+
+
+def test_a_two_part_packing_is_placed_and_an_unreachable_beta_is_an_error():
+    """With two radii the rows packing divided by zero, and the scale search then looped forever."""
+    from pipeline.errors import InputError
+    from pipeline.model.paper import base_packing, scaled_goal
+    from pipeline.model.problem import log10_beta
+
+    radii = np.array([2.5, 3.0])
+    base = base_packing(radii)
+    assert np.isfinite(base).all() and np.linalg.norm(base[0] - base[1]) == pytest.approx(5.5)
+    goal = scaled_goal(base, radii, 3.0, np.array([40.0, 40.0]))
+    assert log10_beta(goal, radii) == pytest.approx(3.0)
+    with pytest.raises(InputError, match="out of reach"):
+        scaled_goal(base, radii, 999.0, np.array([40.0, 40.0]))

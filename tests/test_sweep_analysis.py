@@ -123,5 +123,6 @@ def test_analyse_points_a_sweep_without_states_at_a_new_simulation(sweeps, tmp_p
     """The sweep kept no states, so `compare` (which needs recordings) needs the sweep again."""
     r = runner.invoke(app, ["analyse", str(sweeps / "policies"), "--print-only"], terminal_width=400)
     assert r.exit_code == 0, r.output
+    assert "note: a sweep of 3 grid points, pooled" in r.stdout
     hints = [line for line in r.stdout.splitlines() if line.startswith("policies differ most on")]
     assert hints and all("--states --record" in h and "disk-assembly log" not in h for h in hints)

@@ -57,6 +57,12 @@ def _print(result: Analysis) -> None:
                       mean_std(r, "npl"), mean_std(r, "rpl"), mean_std(r, "switches"), mean_std(r, "pi", ".2g"),
                       mean_std(r, "pi_budget"))
     out.print(table)
+    runs = result.tables.runs
+    points = runs["point"].nunique() if "point" in runs.columns else 0
+    if points > 1:
+        out.print(f"note: a sweep of {points} grid points, pooled in each goal's row above (and in the trend test); "
+                  "`analysis/sensitivity.py` and `analysis/policies.py` break it down by parameter, "
+                  "`pipeline.analysis.groups.by_group(runs, KEY)` by any column", highlight=False, soft_wrap=True)
     terms = [c for c in s.columns if c.startswith("term_") and c != "term_assembled"]
     why = [f"{r['goal']}: " + ", ".join(f"{c[5:]} {r[c]}" for c in terms if r[c]) for _, r in s.iterrows()
            if any(r[c] for c in terms)]
@@ -69,7 +75,6 @@ def _print(result: Analysis) -> None:
     from pipeline.sinks.viewers import replay_hint
 
     d = result.tables.directory
-    runs = result.tables.runs
     for _, m in most_different(runs).iterrows():
         ids = [r for r in runs["run_id"].astype(str) if instance_of(r) == m["instance"]]
         compare = f"disk-assembly compare {d} --run {m['instance']} --by policy --out {m['instance']}.rrd"

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import errno
 import functools
 import sys
 from collections.abc import Callable, Sequence
@@ -19,8 +20,18 @@ out = Console(width=None if sys.stdout.isatty() else 120)  # logs and CI: no wra
 F = TypeVar("F", bound=Callable[..., Any])
 
 
+# the path is the problem (choose another); any other errno (ENOSPC, EIO) is the disk's
+_PATH_ERRNOS = {errno.EEXIST, errno.ENOTDIR, errno.EISDIR, errno.EACCES, errno.EPERM, errno.EROFS, errno.ENOENT,
+                errno.ENAMETOOLONG}
+
+
 def user_errors(fn: F) -> F:
-    """Turn InputError into a one-line message and exit status 2 (never a traceback)."""
+    """Turn InputError into a one-line message and exit status 2 (never a traceback).
+
+    A file system error on a path (an --out that is a file, a read-only or full disk) is one
+    line too, naming the path: status 2 when another path would do, 1 when the disk itself failed.
+    Every write is atomic and every finished run checkpointed, so nothing half-written is left.
+    """
 
     @functools.wraps(fn)
     def wrapper(*args: Any, **kwargs: Any) -> Any:
@@ -29,6 +40,13 @@ def user_errors(fn: F) -> F:
         except InputError as exc:
             err.print(f"[bold red]error:[/] {escape(str(exc))}", highlight=False, soft_wrap=True)
             raise typer.Exit(2) from None
+        except OSError as exc:
+            if exc.filename is None:
+                raise
+            path = f"{exc.filename} -> {exc.filename2}" if exc.filename2 else str(exc.filename)
+            err.print(f"[bold red]error:[/] {escape(path)}: {escape(exc.strerror or str(exc))}", highlight=False,
+                      soft_wrap=True)
+            raise typer.Exit(2 if exc.errno in _PATH_ERRNOS else 1) from None
 
     return wrapper  # type: ignore[return-value]
 

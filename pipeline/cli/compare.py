@@ -62,6 +62,11 @@ def compare(
             row = cmp.runs_row(home_dir, path.stem) if home_dir else {"run_id": path.stem}
             label = path.stem if one_study or home_dir is None else f"{home_dir.name}/{path.stem}"
             members.append(cmp.Member(label, path, row))
+    where = out.resolve()
+    if where in {m.path.resolve() for m in members} or (
+            where.parent.name == "recordings" and (where.parent.parent / "runs.parquet").exists()):
+        raise InputError(f"--out {out}: inside a study's recordings/ (a run's recording would be replaced or "
+                         "listed as one of its runs); write the comparison elsewhere")
     roots = cmp.build_compare(members, out, align)
     if not quiet:
         err.print(f"wrote {out}: {', '.join('/' + r for r in roots)} (open it with `rerun {out}`)", highlight=False)

@@ -69,7 +69,7 @@ def _build(tasks: list[LogTask], study_dir: Path, jobs: int | None, quiet: bool)
     failed: list[str] = []
     with Progress(
         TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
-        console=err, transient=True, disable=quiet,
+        console=err, transient=True, disable=quiet or not err.is_terminal,
     ) as progress:
         bar = progress.add_task(f"log {study_dir.name}", total=len(tasks))
         try:

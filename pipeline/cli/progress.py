@@ -27,7 +27,7 @@ def run_with_progress(study: Study, outputs: Outputs, executor: Executor, *, fre
     with _sticky_interrupt() as check_interrupt, Progress(
         TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
         TextColumn("{task.fields[status]}"), TimeElapsedColumn(), TextColumn("eta"), TimeRemainingColumn(),
-        console=err, transient=True, disable=quiet,
+        console=err, transient=True, disable=quiet or not err.is_terminal,  # a log file got a stray empty line
     ) as progress:
         task = progress.add_task(f"simulate {study.name}", total=len(study.runs), status="")
 

@@ -113,7 +113,7 @@ def simulate(
     outputs = Outputs(target, states=states, record=record, live=live,
                       shared=workers_share_output(executor, scheduler, shared_dir))
     result = run_with_progress(st, outputs, ex, fresh=fresh, quiet=quiet, err=err)
-    if not quiet:
+    if not quiet and len(result.runs):  # every run failed: nothing to summarise, the failures are printed
         _print_summary(result.runs, title=f"{st.name}: {len(result.runs)} runs "
                        f"({result.computed} simulated, {result.reused} reused) -> {target}")
     if live and result.reused:

@@ -77,7 +77,7 @@ def sweep(
     outputs = Outputs(target, states=states, record=record,
                       shared=workers_share_output(executor, scheduler, shared_dir))
     result = run_with_progress(st, outputs, ex, fresh=fresh, quiet=quiet, err=err)
-    if not quiet:
+    if not quiet and len(result.runs):
         _print_points(result.runs, f"{st.name}: {len(result.runs)} runs ({result.computed} simulated, "
                       f"{result.reused} reused) -> {target}")
     if result.failed:

@@ -62,7 +62,9 @@ def base_packing(radii: np.ndarray, layout: str = "rows") -> np.ndarray:
         for k in range(1, top):
             pos[k] = pos[k - 1] + np.array([sorted_radii[k - 1] + sorted_radii[k], 0.0])
         for j, k in enumerate(range(top, n)):
-            if j + 1 < top:
+            if k - 1 == j:  # two parts: the second below the first
+                pos[k] = pos[j] - np.array([0.0, sorted_radii[j] + sorted_radii[k]])
+            elif j + 1 < top:
                 pos[k] = _touching(pos[j], sorted_radii[j], pos[j + 1], sorted_radii[j + 1], sorted_radii[k], side=-1.0)
             else:
                 pos[k] = _touching(pos[k - 1], sorted_radii[k - 1], pos[j], sorted_radii[j], sorted_radii[k], side=-1.0)
@@ -87,8 +89,11 @@ def scaled_goal(base: np.ndarray, radii: np.ndarray, target: float, centre: np.n
     lo = 1.0 + 1e-12  # the base packing touches: log10 beta = -inf at s = 1
     while not math.isfinite(log10_beta(lo * base, radii)):
         lo = 1.0 + (lo - 1.0) * 10
+        if lo >= 2.0:  # NaN at every scale: the packing is degenerate (coincident disks)
+            raise InputError("goals: this packing of the radii gives no finite log10 beta at any scale; "
+                             "give the goals as points instead")
     hi = 2.0
-    while f(hi) < 0:
+    while not f(hi) >= 0:  # NaN too: doubled until out of reach
         hi *= 2
         if hi > 1e6:
             raise InputError(f"log10 beta {target} is out of reach of this packing")

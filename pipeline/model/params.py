@@ -18,6 +18,7 @@ NEXT_PART_RULES = ("steepest", "clear-path", "farthest", "round-robin", "nearest
 METHODS = ("reactive", "planner", "sequenced")
 
 
+_INT_MAX = 2**62  # below int64's limit, so that a kernel's count + 1 cannot overflow either
 _ZERO_OK = ("pi_budget_switches_per_part",)  # integer parameters where 0 means none
 
 
@@ -129,6 +130,8 @@ class Params:
                     raise InputError(f"params.{f.name}: expected an integer, got {v!r}")
                 if v < (0 if f.name in _ZERO_OK else 1):
                     raise InputError(f"params.{f.name}: must be at least {0 if f.name in _ZERO_OK else 1}, got {v!r}")
+                if v > _INT_MAX:  # the kernels take int64: a larger count overflowed inside a worker
+                    raise InputError(f"params.{f.name}: must be at most {_INT_MAX} (2^62), got {v!r}")
                 object.__setattr__(self, f.name, int(v))
             elif f.type == "bool":
                 if not isinstance(v, bool):
@@ -211,4 +214,5 @@ def parse_override(text: str, option: str = "--set") -> tuple[str, Any]:
             return key, raw.lower() in ("true", "1", "yes")
         return key, raw
     except ValueError:
-        raise InputError(f"{option} {key}: expected a {kind}, got {raw!r}") from None
+        article = "an" if kind[0] in "aeiou" else "a"
+        raise InputError(f"{option} {key}: expected {article} {kind}, got {raw!r}") from None

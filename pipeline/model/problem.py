@@ -168,6 +168,15 @@ def _mapping(v: Any, where: str, keys: set[str], required: set[str]) -> dict[str
     return v
 
 
+def check_name(name: Any, where: str = "name") -> str:
+    """A study's or problem's name becomes file and directory names (runs/<name>, states/<name>.parquet):
+    no path separator, and no leading dot (hidden files, `..`, and the temporary names of writes)."""
+    if not isinstance(name, str) or not name or "/" in name or "\\" in name or name.startswith("."):
+        raise InputError(f"{where}: expected a non-empty string without '/' that does not start with '.', "
+                         f"got {name!r}")
+    return name
+
+
 def problem_from_mapping(data: Any, default_name: str = "problem") -> tuple[Problem, dict[str, Any]]:
     """Validate a parsed problem file; returns the Problem and its ``params`` mapping."""
     data = _mapping(data, "problem", _TOP_KEYS, {"workspace", "robot", "parts"})
@@ -191,9 +200,7 @@ def problem_from_mapping(data: Any, default_name: str = "problem") -> tuple[Prob
         radii.append(_number(part["radius"], f"parts[{i}].radius"))
         starts.append(_point(part["start"], f"parts[{i}].start"))
         goals.append(_point(part["goal"], f"parts[{i}].goal"))
-    name = data.get("name", default_name)
-    if not isinstance(name, str) or not name:
-        raise InputError("name: expected a non-empty string")
+    name = check_name(data.get("name", default_name))
     params = data.get("params", {}) or {}
     if not isinstance(params, dict):
         raise InputError("params: expected a mapping")

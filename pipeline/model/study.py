@@ -26,6 +26,7 @@ from pipeline.model.problem import (
     _mapping,
     _number,
     _point,
+    check_name,
     problem_from_mapping,
     problem_to_mapping,
     read_structured,
@@ -178,9 +179,7 @@ def generated_study(data: dict[str, Any], overrides: dict[str, Any] | None = Non
     from pipeline.model.generator import LAYOUTS, generate_problem
 
     data = _mapping(data, "study", {"name", "description", "robot", "generate", "params"}, {"name", "generate"})
-    name = data["name"]
-    if not isinstance(name, str) or not name or "/" in name:
-        raise InputError("name: expected a non-empty string without '/'")
+    name = check_name(data["name"])
     gen_keys = {"n_parts", "radius", "density", "instances", "seed", "fill", "margin", "layout"}
     gen = _mapping(data["generate"], "generate", gen_keys, {"n_parts", "instances", "seed"})
     ns = _int_list(gen["n_parts"], "generate.n_parts")
@@ -250,9 +249,7 @@ def study_from_mapping(data: Any, overrides: dict[str, Any] | None = None) -> St
     if isinstance(data, dict) and "generate" in data:
         return generated_study(data, overrides)
     data = _mapping(data, "study", _STUDY_KEYS, {"name", "workspace", "robot", "radii", "goals", "starts"})
-    name = data["name"]
-    if not isinstance(name, str) or not name or "/" in name:
-        raise InputError("name: expected a non-empty string without '/'")
+    name = check_name(data["name"])
     ws = _mapping(data["workspace"], "workspace", {"xmin", "xmax", "ymin", "ymax"},
                   {"xmin", "xmax", "ymin", "ymax"})
     box = np.array([_number(ws[k], f"workspace.{k}") for k in ("xmin", "xmax", "ymin", "ymax")])

@@ -24,7 +24,7 @@ from typing import Any
 
 from pipeline.errors import InputError
 from pipeline.model.params import Params, parse_override
-from pipeline.model.problem import _mapping, read_structured
+from pipeline.model.problem import _mapping, check_name, read_structured
 from pipeline.model.study import RunSpec, Study, load_study
 
 
@@ -65,6 +65,10 @@ def sweep_study(
     for k in grid:
         if k not in known:
             raise InputError(f"--grid {k}: unknown parameter (known: {', '.join(sorted(known))})")
+    fixed = overrides or {}
+    both = sorted(set(fixed) & set(grid))
+    if both:
+        raise InputError(f"--set {both[0]} and --grid {both[0]}: give it in one of them")
     st = load_study(base, overrides)
     if seeds is not None:
         if seeds < 1:
@@ -78,6 +82,12 @@ def sweep_study(
             raise InputError("--seeds: this study has no random starts to draw more of")
     runs: list[RunSpec] = []
     points = grid_points(grid)
+    for k, vals in grid.items():
+        labels = [_label(v) for v in vals]
+        if len(set(labels)) != len(labels):
+            same = [v for v, lab in zip(vals, labels, strict=True) if labels.count(lab) > 1]
+            raise InputError(f"--grid {k}: {same[0]!r} and {same[1]!r} would share the point label "
+                             f"{k}={_label(same[0])}; give values that differ in 6 significant digits")
     width = len(str(len(points) - 1))
     for index, point in enumerate(points):
         label = ",".join(f"{key}={_label(v)}" for key, v in point.items())
@@ -86,7 +96,8 @@ def sweep_study(
         for r in st.runs:
             params = at_point.get(id(r.params))
             if params is None:
-                params = at_point[id(r.params)] = r.params.replace(**point)
+                # --set again after the point: a grid policy's preset must not undo a fixed override
+                params = at_point[id(r.params)] = r.params.replace(**point, **fixed)
             runs.append(replace(r, run_id=f"p{index:0{width}d}-{r.run_id}", params=params, point=label))
     sweep_name = name or f"{st.name}-sweep"
     spec = {"sweep": {"study": st.spec, "grid": grid, "seeds": seeds, "set": overrides or {}}}
@@ -112,4 +123,7 @@ def load_sweep(path: Path) -> Study:
     seeds = data.get("seeds")
     if seeds is not None and (isinstance(seeds, bool) or not isinstance(seeds, int)):
         raise InputError(f"seeds: expected an integer, got {seeds!r}")
-    return sweep_study(str(data["study"]), typed, seeds, overrides, data.get("name") or path.stem)
+    if seeds is not None and seeds < 1:
+        raise InputError(f"{path.name}: seeds: must be at least 1, got {seeds}")
+    name = check_name(data["name"], f"{path.name}: name") if "name" in data else path.stem
+    return sweep_study(str(data["study"]), typed, seeds, overrides, name)

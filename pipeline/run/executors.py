@@ -304,10 +304,7 @@ class DaskExecutor:
             raise InputError("--executor dask: install the dask extra (pip install 'disk-assembly[dask]')") from None
         dask.config.set({"distributed.scheduler.allowed-failures": self.retries})
         if self.address:
-            try:
-                return Client(self.address, timeout="10s"), None
-            except OSError as exc:
-                raise InputError(f"--scheduler {self.address}: cannot connect ({exc})") from None
+            return _connect(Client, self.address), None
         with dask.config.set(dask_settings()):  # read as the scheduler and the nannies start
             cluster = LocalCluster(n_workers=self.jobs, threads_per_worker=1, processes=True,
                                    host="127.0.0.1", dashboard_address=None)
@@ -403,6 +400,37 @@ class DaskExecutor:
 
 
 EXECUTORS = ("local", "dask")
+
+
+def _connect(client_class: Any, address: str, timeout_s: float = 10.0) -> Any:
+    """A client of the scheduler at ``address``, or one line saying why not.
+
+    Client's own timeout covers the TCP connect only: a server that accepts the connection
+    but never answers Dask's handshake (an HTTP server, say) held it forever, so the connection
+    is made on a thread this waits for. Anything it raises (a bad address, a reply that is not
+    Dask's) is the address's fault, not a bug of ours.
+    """
+    import threading
+
+    box: dict[str, Any] = {}
+
+    def connect() -> None:
+        try:
+            box["client"] = client_class(address, timeout=f"{timeout_s:g}s")
+        except BaseException as exc:  # noqa: BLE001 - reported below, in one line
+            box["error"] = exc
+
+    thread = threading.Thread(target=connect, name="dask-connect", daemon=True)
+    thread.start()
+    thread.join(timeout_s + 5)
+    if thread.is_alive():
+        raise InputError(f"--scheduler {address}: no Dask scheduler answered within {timeout_s + 5:g} s "
+                         "(is something else listening there?)")
+    if "error" in box:
+        exc = box["error"]
+        why = (str(exc).splitlines() or [""])[0][:200] or type(exc).__name__
+        raise InputError(f"--scheduler {address}: cannot connect ({why})")
+    return box["client"]
 
 
 def make_executor(kind: str, scheduler: str | None = None, jobs: int | None = None, n_runs: int = 2,

@@ -157,12 +157,19 @@ def execute_run(task: tuple[RunSpec, Outputs]) -> dict[str, Any]:
     }
 
 
+STUDY_MARKERS = ("study.json", "runs.parquet", ".checkpoints")  # any one: a directory a study wrote
+
+
 def prepare_directory(study: Study, out: Outputs, fresh: bool, fp: str | None = None) -> None:
     """Create or check the study directory; refuse to mix results of different studies."""
     d = out.directory
     meta = d / "study.json"
     resolved = study.resolved() if fresh or not meta.exists() else None  # once: for the hash and study.json
     fp = fp or study.fingerprint(resolved)
+    if fresh and d.is_dir() and any(d.iterdir()) and not any((d / m).exists() for m in STUDY_MARKERS):
+        # --fresh deletes states/ and recordings/ wholesale: never in a directory we did not write
+        raise InputError(f"{d}: not a study directory (no study.json, runs.parquet or .checkpoints), so --fresh "
+                         "will not empty it; give a new or empty --out")
     if fresh and d.exists():
         for name in ("states", "recordings", ".checkpoints"):
             shutil.rmtree(d / name, ignore_errors=True)
@@ -175,12 +182,13 @@ def prepare_directory(study: Study, out: Outputs, fresh: bool, fp: str | None = 
             raise InputError(f"{meta}: corrupt; use --fresh to start this study directory anew") from None
         if old.get("fingerprint") != fp:
             raise InputError(
-                f"{d}: holds results of a different study, parameters or engine version "
-                f"(fingerprint {old.get('fingerprint')} != {fp}); use --out DIR for a new "
-                "directory, or --fresh to replace them"
+                f"{d}: holds results of a different study, selection of its runs (--run, --goal, --starts), "
+                f"parameters or engine version (fingerprint {old.get('fingerprint')} != {fp}); use --out DIR "
+                "for a new directory, or --fresh to delete them all and start anew"
             )
     d.mkdir(parents=True, exist_ok=True)
-    io.clean_partial_files(d)
+    for sub in ("", "states", "recordings", ".checkpoints"):  # where a study writes; nothing of the user's
+        io.clean_partial_files(d / sub, recursive=False)
     if not meta.exists():
         # compact: json's C encoder does not indent, and study.json holds every run's problem
         io.write_text(json.dumps({"format": FORMAT_VERSION, "fingerprint": fp, **(resolved or study.resolved())},

@@ -79,7 +79,7 @@ def plan_log(study_dir: Path, run_ids: list[str] | None = None, out_dir: Path | 
     for rid in chosen:
         states_path = study_dir / "states" / f"{rid}.parquet"
         if require_states and not states_path.exists():
-            raise InputError(f"{states_path}: missing; the study was simulated with --no-states, so there is "
+            raise InputError(f"{states_path}: missing (simulated with --no-states, or deleted), so there is "
                              "nothing to record (run the `simulate` or `sweep` that wrote it again with --states)")
         if rid not in by_body:
             raise InputError(f"{study_dir / 'bodies.parquet'}: no bodies for run {rid}")

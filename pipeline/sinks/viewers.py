@@ -345,8 +345,12 @@ def catalog_server(study_dir: Path, *, bind: str = "127.0.0.1", port: int = 0) -
         raise InputError(f"--port {port}: already in use on {connect_host(bind)}; pick another port")
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # footer-less recordings: the reader says so, the server reads them
-        return rr.server.Server(host=bind, port=port or None,
-                                datasets={dataset_name(study_dir): str(study_dir / "recordings")})
+        try:
+            return rr.server.Server(host=bind, port=port or None,
+                                    datasets={dataset_name(study_dir): str(study_dir / "recordings")})
+        except ValueError as exc:  # the server takes IP addresses only
+            raise InputError(f"--bind {bind}: {str(exc).splitlines()[0]} (give an IP address, e.g. "
+                             "127.0.0.1 or 0.0.0.0)") from None
 
 
 def catalog_url(server: Any, bind: str) -> str:
@@ -392,6 +396,8 @@ def resolve_study_recordings(study_dir: Path, run_ids: list[str] | None = None,
         raise InputError(f"{study_dir}: no such study directory (no runs.parquet)")
     runs = io.read_table(study_dir / "runs.parquet")
     ids = runs["run_id"].astype(str).tolist()
+    if not ids:
+        raise InputError(f"{study_dir}: holds no runs yet (its runs.parquet is empty)")
     if run_ids:
         bad = [r for r in run_ids if r not in set(ids)]
         if bad:
