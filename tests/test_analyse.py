@@ -290,4 +290,7 @@ def test_a_single_runs_spread_is_left_out_not_printed_as_nan():
     from pipeline.cli.common import mean_std
 
     assert mean_std({"npl_mean": 4.5612, "npl_std": 0.7612}, "npl") == "4.56 ± 0.76"
+    assert mean_std({"npl_mean": 4.6, "npl_std": 1.0}, "npl") == "4.60 ± 1.0"  # as the README's table
+    assert mean_std({"npl_mean": 19.0, "npl_std": 12.3}, "npl") == "19.0 ± 12"
+    assert mean_std({"npl_mean": 123.4, "npl_std": 0.5}, "npl") == "123 ± 0.50"
     assert mean_std({"npl_mean": 4.5612, "npl_std": math.nan}, "npl") == "4.56"

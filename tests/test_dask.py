@@ -266,7 +266,7 @@ def test_the_clients_own_work_waits_for_the_workers_to_have_theirs(cluster):
     assert len(calls) == 1 and 2 * 2 <= calls[0] < 80, calls
 
 
-def test_an_address_without_a_dask_scheduler_is_one_line_not_a_hang():
+def test_an_address_without_a_dask_scheduler_is_one_line_not_a_hang(tmp_path):
     """A server that accepts the connection and never answers Dask's handshake held the client
     forever (Client's timeout covers the TCP connect only)."""
     import socket
@@ -276,6 +276,14 @@ def test_an_address_without_a_dask_scheduler_is_one_line_not_a_hang():
     from pipeline.errors import InputError
     from pipeline.run.executors import _connect
 
+    # each in a process of its own, as a command would: after one failed Client, distributed's
+    # state can turn the next one's error into a bare AssertionError
+    for bad, why in (("garbage", "missing port"), ("http://127.0.0.1:1", "unknown address scheme")):
+        r = cli(["simulate", "--study", "smoke", "--run", "a-00", "-e", "dask", "--scheduler", bad, "-q",
+                 "--out", str(tmp_path / "never-made")], timeout=120)
+        assert r.returncode == 2 and r.stderr.startswith(f"error: --scheduler {bad}: cannot connect ("), r.stderr
+        assert why in r.stderr and len(r.stderr.strip().splitlines()) == 1
+        assert not (tmp_path / "never-made").exists()  # refused before the study directory is made
     with socket.socket() as silent:
         silent.bind(("127.0.0.1", 0))
         silent.listen()
@@ -284,6 +292,3 @@ def test_an_address_without_a_dask_scheduler_is_one_line_not_a_hang():
         with pytest.raises(InputError, match=r"no Dask scheduler answered within 6 s"):
             _connect(Client, address, timeout_s=1)
         assert time.monotonic() - t0 < 30
-    for bad, why in (("garbage", "missing port"), ("http://127.0.0.1:1", "unknown address scheme")):
-        with pytest.raises(InputError, match=rf"^--scheduler {bad}: cannot connect \(.*{why}"):
-            _connect(Client, bad, timeout_s=1)

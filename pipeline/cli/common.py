@@ -61,8 +61,11 @@ def overrides(sets: list[str] | None) -> dict[str, Any]:
 def mean_std(row: Any, metric: str, fmt: str = ".3g") -> str:
     """``mean ± std`` of a summary row's ``<metric>_mean`` and ``<metric>_std``; the mean alone for
     a single run, whose std is undefined (not ``± nan``)."""
+    def sig(x: float, f: str) -> str:  # significant digits kept, trailing zeros too (4.60, 17.0; not 4.6, 17)
+        return format(x, "#" + f).rstrip(".") if "g" in f else format(x, f)
+
     mean, std = row[metric + "_mean"], row[metric + "_std"]
-    return f"{mean:{fmt}}" if std != std else f"{mean:{fmt}} ± {std:.2g}"
+    return sig(mean, fmt) if std != std else f"{sig(mean, fmt)} ± {sig(std, '.2g')}"
 
 
 # ---------------------------------------------------------------- options shared by simulate and sweep

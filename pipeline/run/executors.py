@@ -295,6 +295,12 @@ class DaskExecutor:
         self.retries = retries
         self.batch = batch
         self.target_s = target_s
+        self._connected: tuple[Any, Any] | None = None
+
+    def connect(self) -> None:
+        """Connect now, so that a bad --scheduler fails before the study directory is touched."""
+        if self._connected is None:
+            self._connected = self._client()
 
     def _client(self):
         try:
@@ -320,7 +326,8 @@ class DaskExecutor:
         items = list(items)
         if not items:
             return
-        client, cluster = self._client()
+        client, cluster = self._connected or self._client()
+        self._connected = None  # closed below: a second run connects anew
         if self.initializer is not None:  # every worker, before its first task (see dask_warm_up)
             from pipeline.run.dask_warm_up import WarmUp
 
@@ -450,8 +457,11 @@ def make_executor(kind: str, scheduler: str | None = None, jobs: int | None = No
     if scheduler and kind != "dask":
         raise InputError("--scheduler: only with --executor dask")
     if kind == "dask":
-        return DaskExecutor(scheduler, jobs, retries, batch=batch, initializer=initializer,
-                            while_waiting=while_waiting)
+        dask_ex = DaskExecutor(scheduler, jobs, retries, batch=batch, initializer=initializer,
+                               while_waiting=while_waiting)
+        if scheduler:  # a local cluster starts with the first run, as before
+            dask_ex.connect()
+        return dask_ex
     ex: Executor
     if jobs == 1 or (n_runs <= 1 and not preload):
         if initializer is not None:
