@@ -118,8 +118,10 @@ def main() -> None:
     ]
     text = "\n".join(lines)
     print(text)
-    if not args.no_write:
-        (HERE / "logging.md").write_text(text, encoding="utf-8")
+    if not args.no_write:  # this section only: the sections after it were measured by other scripts
+        old = (HERE / "logging.md").read_text(encoding="utf-8") if (HERE / "logging.md").exists() else ""
+        rest = old[old.index("\n## "):] if "\n## " in old else ""
+        (HERE / "logging.md").write_text(text.rstrip("\n") + "\n" + rest, encoding="utf-8")
     if ratio > BUDGET:
         sys.exit(f"logging costs {ratio:.2f}x (> {BUDGET}x)")
 
