@@ -59,3 +59,20 @@ def test_bounded_scale_underflows_far_from_the_goal():
     assert K._bounded_scale(800.0, 4.0) == 0.0
     assert K._bounded_scale(0.0, 4.0) == 1.0 / 8.0
     assert abs(K._bounded_log(0.0, 2.0) - np.log(0.5) / 2.0) < 1e-15
+
+
+def test_the_policy_label_follows_the_defining_keys():
+    """``--set method=planner`` under ``corrected`` is the planner: a row labelled ``corrected``
+    would put a planner run in the reactive scheme's group of every table by policy."""
+    from pipeline.model.params import Params
+    from pipeline.model.policies import CUSTOM, POLICIES
+
+    for name in POLICIES:  # every preset is its own label, also after a tuning change
+        assert Params().replace(policy=name).policy == name
+        assert Params().replace(policy=name, k3=40.0, switch_budget=90).policy == name
+    assert Params(method="planner").policy == "planner"
+    assert Params.from_mapping({"policy": "corrected", "k3_anneal": 1.5}).policy == "annealed"
+    assert Params().replace(policy="sequenced", own_error=False).policy == "sequenced-sum"
+    mixed = Params.from_mapping({"variant": "printed", "next_part": "farthest"})
+    assert mixed.policy == CUSTOM
+    assert Params.from_mapping(mixed.as_dict()) == mixed  # a stored custom row reads back as it was

@@ -56,8 +56,9 @@ class Params:
             ``farthest``, ``round-robin`` or ``nearest`` (see kernels.select_part).
         method: ``reactive`` (the paper's scheme), ``planner`` (the planning baseline) or
             ``sequenced`` (a discrete order executed by the same controllers, issue 10).
-        policy: the name of the policy preset these parameters came from (a label, see
-            pipeline.model.policies).
+        policy: the policy these parameters are (a label, see pipeline.model.policies): the
+            preset named, unless explicit changes to its defining keys (method, variant,
+            next_part, ...) make them another policy's, or ``custom`` if they match none.
         log_arc: a state row is logged at least every ``log_arc`` of path.
         log_rel: a state row is logged before the chord loses this fraction of the arc.
         log_all: log every integration step (for tests of the safety property).
@@ -150,6 +151,9 @@ class Params:
             raise InputError(f"params.k3_anneal: must be at least 1 (1 = off), got {self.k3_anneal!r}")
         if self.h_min >= self.h_max:
             raise InputError("params.h_min: must be smaller than params.h_max")
+        from pipeline.model.policies import label
+
+        object.__setattr__(self, "policy", label(self.as_dict()))
 
     @classmethod
     def from_mapping(cls, data: dict[str, Any], where: str = "params") -> Params:

@@ -62,8 +62,47 @@ POLICIES: dict[str, Policy] = {
 }
 
 
+CUSTOM = "custom"  # the label of parameters that no policy's defining keys match
+
+# What makes a policy the policy it is: a run whose parameters differ from its label's preset
+# in one of these was run under another scheme (``--set method=planner`` under ``corrected``
+# is the planner). Tuning keys (k1, k3, budgets, tolerances) are not among them: a sweep of k3
+# under ``sequenced`` is still sequenced. The anneal and clear-greedy factors count as on or off.
+DEFINING = ("method", "variant", "next_part", "own_error", "seq_route")
+_ON_OFF = ("k3_anneal", "k3_clear")
+
+
+def identity(values: dict[str, Any]) -> tuple[Any, ...]:
+    """The defining keys of a set of parameter values (a mapping with every field)."""
+    return (*(values[k] for k in DEFINING), *(float(values[k]) != 1.0 for k in _ON_OFF))
+
+
+_IDENTITIES: dict[str, tuple[Any, ...]] = {}
+
+
+def label(values: dict[str, Any]) -> str:
+    """The policy these parameter values are: their ``policy`` label if its preset's defining keys
+    match, else the one policy that does, else ``custom`` (a label that names a scheme the run did
+    not follow is a wrong result in every table grouped by policy)."""
+    if not _IDENTITIES:
+        from dataclasses import fields
+
+        from pipeline.model.params import Params
+
+        defaults = {f.name: f.default for f in fields(Params)}  # not Params(): it asks for its label
+        _IDENTITIES.update({name: identity({**defaults, **p.overrides}) for name, p in POLICIES.items()})
+    own = identity(values)
+    name = str(values.get("policy"))
+    if _IDENTITIES.get(name) == own:
+        return name
+    matches = [n for n, ident in _IDENTITIES.items() if ident == own]
+    return matches[0] if len(matches) == 1 else CUSTOM
+
+
 def policy_overrides(name: str) -> dict[str, Any]:
     """The parameter changes of a policy, with its name recorded as ``policy``."""
+    if name == CUSTOM:
+        return {"policy": CUSTOM}
     if name not in POLICIES:
         raise InputError(f"policy {name!r}: unknown (known: {', '.join(POLICIES)})")
     return {**POLICIES[name].overrides, "policy": name}
