@@ -109,6 +109,20 @@ def write_text(text: str, path: Path) -> None:
     write_bytes(text.encode("utf-8"), path)
 
 
+def parquet_is_whole(path: Path) -> bool:
+    """Whether ``path`` begins and ends with Parquet's magic (``PAR1``): a file cut short, or
+    overwritten with something else, does not. Eight bytes read, not the footer parsed."""
+    try:
+        with path.open("rb") as f:
+            head = f.read(4)
+            if f.seek(0, 2) < 12:
+                return False
+            f.seek(-4, 2)
+            return head == b"PAR1" and f.read(4) == b"PAR1"
+    except OSError:
+        return False
+
+
 def clean_partial_files(directory: Path, recursive: bool = True) -> None:
     """Remove the temporary files of writes that were cut off (a crash or a kill)."""
     if directory.is_dir():

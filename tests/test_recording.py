@@ -649,3 +649,53 @@ def test_viewers_module_does_not_import_rerun():
     code = "import sys, pipeline.sinks.viewers; assert 'rerun' not in sys.modules, 'rerun imported'"
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
+
+
+def test_a_full_disk_is_an_error_not_a_cut_off_recording(study, tables, tmp_path, monkeypatch):
+    """Rerun's FileSink logged a failed write and went on, and the cut-off file was renamed into
+    place; the stream is now written by Python, so the error reaches the run (and no file)."""
+    import errno
+    import pathlib
+
+    rid = "a-00"
+    target = tmp_path / f"{rid}.rrd"
+    row = tables["runs"].loc[rid].to_dict()
+    bodies = tables["bodies"][tables["bodies"]["run_id"] == rid]
+    events = tables["events"][tables["events"]["run_id"] == rid]
+    real = pathlib.Path.write_bytes
+
+    def full(self, data):
+        real(self, data[: len(data) // 2])  # what fitted
+        raise OSError(errno.ENOSPC, "No space left on device", str(self))
+
+    monkeypatch.setattr(pathlib.Path, "write_bytes", full)
+    with pytest.raises(OSError, match="No space"):
+        recording.build_recording(row, bodies, tables["states"][rid], events, target)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_the_framing_tells_a_whole_recording_from_a_cut_one(study, tmp_path):
+    from pipeline.sinks import rrd_framing
+
+    whole = study / "recordings" / "a-00.rrd"
+    data = whole.read_bytes()
+    assert rrd_framing.is_whole(whole) and rrd_framing.without_footer(data) == data  # written without one
+    cut = tmp_path / "cut.rrd"
+    for n in (0, 11, 12 + 7, len(data) // 3, len(data) - 1):
+        cut.write_bytes(data[:n])
+        assert not rrd_framing.is_whole(cut), n
+    cut.write_bytes(data + b"\0" * 5)  # bytes that are not a message after the last one
+    assert not rrd_framing.is_whole(cut)
+    # a stream with its footer (Rerun's own encoding) is whole, and without it reads the same
+    rec = rr.RecordingStream(recording.APPLICATION_ID, recording_id="framing")
+    memory = rec.memory_recording()
+    rec.log("p", rr.Points2D([[1.0, 2.0]]), static=True)
+    rec.log("q", rr.TextLog("hello"), static=True)
+    full = memory.drain_as_bytes()
+    (tmp_path / "footer.rrd").write_bytes(full)
+    (tmp_path / "bare.rrd").write_bytes(rrd_framing.without_footer(full))
+    assert len(rrd_framing.without_footer(full)) < len(full)
+    assert rrd_framing.is_whole(tmp_path / "footer.rrd") and rrd_framing.is_whole(tmp_path / "bare.rrd")
+    entities = [sorted(ch.entity_path for ch in store(tmp_path / f).stream()) for f in ("footer.rrd", "bare.rrd")]
+    assert entities[0] == entities[1] and "/p" in entities[0]
+    assert rrd_framing.without_footer(b"not an rrd") == b"not an rrd"

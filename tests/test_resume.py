@@ -114,3 +114,28 @@ def test_a_study_leaves_what_it_did_not_write_alone(tmp_path, warm):
     assert r.exit_code == 0, r.output
     assert not (project / "recordings").exists() or not (project / "recordings" / "mine.rrd").exists()
     assert not list((project / "states").glob(".*.tmp"))
+
+
+def test_a_damaged_per_run_file_is_made_again_not_reused(tmp_path, warm):
+    """A resume reused any states table or recording that existed; one cut short (a full disk,
+    a copy broken off) is now found and its run simulated again, the rest reused."""
+    from typer.testing import CliRunner
+
+    from pipeline.cli import app
+    from pipeline.sinks import rrd_framing
+
+    out = tmp_path / "s"
+    args = ["simulate", "--study", "smoke", "--starts", "1", "-q", "-j", "1", "--out", str(out)]
+    r = CliRunner().invoke(app, args)
+    assert r.exit_code == 0, r.output
+    before = read_all(out)
+    rec, states = out / "recordings" / "a-00.rrd", out / "states" / "f-00.parquet"
+    rec.write_bytes(rec.read_bytes()[:-100])
+    states.write_bytes(states.read_bytes()[:-10])
+    kept = (out / "recordings" / "f-00.rrd").stat().st_mtime_ns
+    assert not rrd_framing.is_whole(rec)
+    r = CliRunner().invoke(app, args)
+    assert r.exit_code == 0, r.output
+    assert rrd_framing.is_whole(rec)
+    assert (out / "recordings" / "f-00.rrd").stat().st_mtime_ns != kept  # f-00 ran again for its states
+    assert read_all(out) == before  # the states tables and the study's tables, bit for bit

@@ -38,7 +38,7 @@ from pipeline.model.study import RunSpec, Study
 from pipeline.run.checkpoints import Checkpoints
 from pipeline.run.executors import Executor, InlineExecutor
 from pipeline.run.lock import writer_lock
-from pipeline.sinks import tables
+from pipeline.sinks import rrd_framing, tables
 from pipeline.solve import solve
 
 if TYPE_CHECKING:  # pandas is imported where the tables are built: a worker that returns rows never loads it
@@ -141,13 +141,14 @@ def execute_run(task: tuple[RunSpec, Outputs]) -> dict[str, Any]:
     res = solve(spec.problem, spec.params)
     compute_s = time.perf_counter() - t0
     cpu_s = time.thread_time() - c0  # this thread's CPU: what the run cost, however busy the machine
-    if out.states:
-        io.write_parquet(tables.states_frame(spec, res), out.states_dir / f"{spec.run_id}.parquet")
+    states = tables.states_frame(spec, res) if out.states else None  # built once, for both files
+    if states is not None:
+        io.write_parquet(states, out.states_dir / f"{spec.run_id}.parquet")
     if out.record or out.live:
         from pipeline.sinks.recording import write_run_recording
 
         path = out.recordings_dir / f"{spec.run_id}.rrd" if out.record else None
-        write_run_recording(spec, res, path, connect=out.live)
+        write_run_recording(spec, res, path, connect=out.live, states=states)
     return {
         "run": tables.run_row(spec, res),
         "bodies": tables.bodies_record(spec),
@@ -228,9 +229,10 @@ def _run_study(study: Study, out: Outputs, executor: Executor, fresh: bool,
 def _run_with(study: Study, out: Outputs, executor: Executor, checkpoints: Checkpoints,
               on_progress: Callable[[str, dict[str, Any] | None, bool], None] | None) -> StudyOutcome:
     def kept(run_id: str) -> bool:
-        """A run is reused if its rows and the per-run files this study writes all exist."""
-        return ((not out.states or (out.states_dir / f"{run_id}.parquet").exists())
-                and (not out.record or (out.recordings_dir / f"{run_id}.rrd").exists()))
+        """A run is reused if its rows and the per-run files this study writes are all there and
+        whole (a damaged file is written again by running the run again; about 0.1 ms a file)."""
+        return ((not out.states or io.parquet_is_whole(out.states_dir / f"{run_id}.parquet"))
+                and (not out.record or rrd_framing.is_whole(out.recordings_dir / f"{run_id}.rrd")))
 
     ids = {spec.run_id for spec in study.runs}
     finished: set[str] = set()

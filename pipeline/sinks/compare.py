@@ -26,7 +26,7 @@ from rerun.chunk import Chunk, RrdReader
 
 from pipeline import io
 from pipeline.errors import InputError
-from pipeline.sinks.recording import APPLICATION_ID, ROBOT, SERIES, SIM_TIME, STEP, python_value, quiet_stderr
+from pipeline.sinks.recording import APPLICATION_ID, ROBOT, SERIES, SIM_TIME, STEP, file_stream, python_value
 
 ALIGN = ("step", "sim_time", "progress")
 PROGRESS = "progress"
@@ -164,9 +164,7 @@ def build_compare(members: Sequence[Member], out: Path, align: str = "step") -> 
     roots = unique_labels([m.label for m in members])
     rec = rr.RecordingStream(APPLICATION_ID, recording_id=re.sub(r"[^A-Za-z0-9_-]", "-", "compare_" + "_".join(roots)))
     rec.set_log_time_enabled(False)
-    with io.atomic_path(out) as tmp:
-        with quiet_stderr():
-            rec.set_sinks(rr.FileSink(tmp, write_footer=False), default_blueprint=blueprint(members, roots, align))
+    with file_stream(rec, out, blueprint(members, roots, align)):
         rec.send_recording_name("compare: " + ", ".join(m.label for m in members))
         rec.send_property("compare", rr.AnyValues(
             roots=pa.array([roots]), recordings=pa.array([[str(m.path) for m in members]]),
@@ -177,5 +175,4 @@ def build_compare(members: Sequence[Member], out: Path, align: str = "step") -> 
             # the run's name and colour on its series (logged after its own static series style, so it wins)
             rec.log(f"{root}{ROBOT}", rr.SeriesLines(names=[f"{m.label}: {s}" for s in SERIES], colors=[color, color]),
                     static=True)
-        rec.disconnect()
     return roots

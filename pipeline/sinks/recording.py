@@ -43,6 +43,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import functools
 import hashlib
 import json
 import math
@@ -65,6 +66,7 @@ from pipeline import io
 from pipeline.model.params import Params
 from pipeline.model.study import RunSpec
 from pipeline.sinks import tables
+from pipeline.sinks.rrd_framing import without_footer
 from pipeline.trajectory import MODES, RunResult
 
 APPLICATION_ID = "disk_assembly"
@@ -113,6 +115,7 @@ def recording_name(study: str, run_id: str) -> str:
     return f"{study}/{run_id}"
 
 
+@functools.lru_cache(maxsize=64)  # one a workspace: building it is ~1 ms of a recording's ~35
 def blueprint(box: tuple[float, float, float, float] | None = None, *, recordings_list: bool = False) -> rrb.Blueprint:
     """The default layout: workspace | potential, clearance, mode lanes, switch events.
 
@@ -478,26 +481,43 @@ def build_recording(
     The frames are those of ``pipeline.sinks.tables`` (``run_row``, ``bodies_frame``,
     ``states_frame``, ``events_frame``) or the same rows read back from Parquet; this is the
     one place a recording's content is decided. The file is written under a temporary name in
-    the same directory and renamed once the stream is closed, so a crash never leaves a
-    half-written recording under the final name.
+    the same directory and renamed once it is complete, so a crash or a full disk never leaves
+    a half-written recording under the final name. Without a viewer the stream is encoded in
+    memory (a recording is a few hundred KB) and its footer dropped (:mod:`rrd_framing`).
     """
     if path is None and connect is None:
         raise ValueError("build_recording: give a path, a viewer address, or both")
     rec = rr.RecordingStream(APPLICATION_ID, recording_id=recording_id(str(run["study"]), str(run["run_id"])))
     rec.set_log_time_enabled(False)  # no wall clock: the same tables give the same recording
+    if connect is None:
+        with file_stream(rec, path, blueprint(_box(run))):  # type: ignore[arg-type]
+            _log_content(rec, run, bodies, states, events)
+        return
     with io.atomic_path(path) if path is not None else _no_file() as tmp:
-        sinks: list[Any] = []
+        sinks: list[Any] = [rr.GrpcSink(connect)]
         if tmp is not None:
             # no footer (the chunk manifest for random access): ~110 KB a file, a third of a
             # recording; the viewer, RrdReader.stream() and the catalog server read the file
             # without it (`rerun rrd optimize` adds one). Rerun warns about it on stderr.
             sinks.append(rr.FileSink(tmp, write_footer=False))
-        if connect is not None:
-            sinks.append(rr.GrpcSink(connect))
         with quiet_stderr():
             rec.set_sinks(*sinks, default_blueprint=blueprint(_box(run)))
         _log_content(rec, run, bodies, states, events)
-        rec.disconnect()  # flush, write the footer and close the file (then it is renamed)
+        rec.disconnect()  # flush and close the file (then it is renamed)
+
+
+@contextlib.contextmanager
+def file_stream(rec: rr.RecordingStream, path: Path, default_blueprint: rrb.Blueprint) -> Iterator[None]:
+    """What ``rec`` logs inside the block, written to ``path`` when it ends (atomically, without
+    the footer) with ``default_blueprint`` as its layout.
+
+    The stream is encoded in memory and written by Python, so a failed write (a full disk)
+    raises and no file is left. Rerun's FileSink logs such an error and goes on: the cut-off
+    file was renamed into place, and a study's resume reused it."""
+    memory = rec.memory_recording()
+    rec.send_blueprint(default_blueprint, make_active=False, make_default=True)
+    yield
+    io.write_bytes(without_footer(memory.drain_as_bytes()), path)
 
 
 @contextlib.contextmanager
@@ -521,7 +541,10 @@ def quiet_stderr() -> Iterator[None]:
         os.close(null)
 
 
-def write_run_recording(spec: RunSpec, res: RunResult, path: Path | None, *, connect: str | None = None) -> None:
-    """Stream a run just simulated: the same frames the tables get, through ``build_recording``."""
-    build_recording(tables.run_row(spec, res), tables.bodies_frame(spec), tables.states_frame(spec, res),
+def write_run_recording(spec: RunSpec, res: RunResult, path: Path | None, *, connect: str | None = None,
+                        states: pd.DataFrame | None = None) -> None:
+    """Stream a run just simulated: the same frames the tables get, through ``build_recording``
+    (``states``: its states frame, if the caller has built it already)."""
+    build_recording(tables.run_row(spec, res), tables.bodies_frame(spec),
+                    tables.states_frame(spec, res) if states is None else states,
                     tables.events_frame(spec, res), path, connect=connect)

@@ -437,7 +437,7 @@ def layout_file(study_dir: Path, directory: Path) -> Path:
     runs = io.read_table(study_dir / "runs.parquet")
     box = tuple(float(runs[k].iloc[0]) for k in ("ws_xmin", "ws_xmax", "ws_ymin", "ws_ymax"))
     path = directory / "layout.rbl"
-    blueprint(box, recordings_list=True).save(APPLICATION_ID, str(path))  # type: ignore[arg-type]
+    blueprint(box, recordings_list=True).save(APPLICATION_ID, str(path))
     return path
 
 
