@@ -153,7 +153,7 @@ class Params:
             raise InputError("params.h_min: must be smaller than params.h_max")
         from pipeline.model.policies import label
 
-        object.__setattr__(self, "policy", label(self.as_dict()))
+        object.__setattr__(self, "policy", label(self.as_dict(), _DEFAULTS))
 
     @classmethod
     def from_mapping(cls, data: dict[str, Any], where: str = "params") -> Params:
@@ -195,6 +195,7 @@ class Params:
 
 
 _FIELD_NAMES = tuple(f.name for f in fields(Params))
+_DEFAULTS = {f.name: f.default for f in fields(Params)}
 
 
 def parse_override(text: str, option: str = "--set") -> tuple[str, Any]:

@@ -80,16 +80,12 @@ def identity(values: dict[str, Any]) -> tuple[Any, ...]:
 _IDENTITIES: dict[str, tuple[Any, ...]] = {}
 
 
-def label(values: dict[str, Any]) -> str:
+def label(values: dict[str, Any], defaults: dict[str, Any]) -> str:
     """The policy these parameter values are: their ``policy`` label if its preset's defining keys
     match, else the one policy that does, else ``custom`` (a label that names a scheme the run did
-    not follow is a wrong result in every table grouped by policy)."""
+    not follow is a wrong result in every table grouped by policy). ``defaults``: every
+    parameter's default, which a preset changes."""
     if not _IDENTITIES:
-        from dataclasses import fields
-
-        from pipeline.model.params import Params
-
-        defaults = {f.name: f.default for f in fields(Params)}  # not Params(): it asks for its label
         _IDENTITIES.update({name: identity({**defaults, **p.overrides}) for name, p in POLICIES.items()})
     own = identity(values)
     name = str(values.get("policy"))
