@@ -123,6 +123,34 @@ def test_analyse_points_a_sweep_without_states_at_a_new_simulation(sweeps, tmp_p
     """The sweep kept no states, so `compare` (which needs recordings) needs the sweep again."""
     r = runner.invoke(app, ["analyse", str(sweeps / "policies"), "--print-only"], terminal_width=400)
     assert r.exit_code == 0, r.output
-    assert "note: a sweep of 3 grid points, pooled" in r.stdout
+    assert "by grid point (3; the goals' rows above pool them" in r.stdout
     hints = [line for line in r.stdout.splitlines() if line.startswith("policies differ most on")]
     assert hints and all("--states --record" in h and "disk-assembly log" not in h for h in hints)
+
+
+def test_analyse_breaks_a_sweep_down_by_grid_point(sweeps, tmp_path, monkeypatch):
+    """Its goals' rows pool the grid points, which alone hid what the sweep varied."""
+    import pipeline.cli.analyse as cli_analyse
+    from pipeline.analysis.report import grid_keys
+
+    out = tmp_path / "analysis"
+    monkeypatch.setattr(cli_analyse, "FAILURES_SHOWN", 1)
+    r = runner.invoke(app, ["analyse", str(sweeps / "grid"), "--out", str(out)], terminal_width=200)
+    assert r.exit_code == 0, r.output
+    runs = pd.read_parquet(sweeps / "grid" / "runs.parquet")
+    points = pd.read_csv(out / "points.csv")
+    assert points["point"].tolist() == list(dict.fromkeys(runs["point"]))  # in the sweep's order
+    for _, p in points.iterrows():
+        g = runs[runs["point"] == p["point"]]
+        assert p["runs"] == len(g) and p["assembled"] == g["success"].sum()
+        assert p["switches_mean"] == pytest.approx(g["switches"].mean())
+    assert set(grid_keys(runs["point"])) == {"k1", "k3"}
+    assert (out / "figures" / "sensitivity.png").stat().st_size > 10_000
+    assert "by grid point (4;" in r.stdout and all(f"{label} " in r.stdout for label in points["point"])
+    failures = pd.read_csv(out / "failures.csv")
+    assert len(failures) >= 2  # smoke's goal f at these gains: a test of the cap below needs two
+    assert r.stdout.count("not assembled: p") == 1
+    assert f"... and {len(failures) - 1} more not assembled: all {len(failures)} in {out / 'failures.csv'}" in r.stdout
+    plain = tmp_path / "plain"
+    r = runner.invoke(app, ["analyse", str(sweeps / "grid"), "--out", str(plain), "--no-figures", "-q"])
+    assert r.exit_code == 0 and (plain / "points.csv").exists()  # -q writes it too

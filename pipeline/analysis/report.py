@@ -9,6 +9,9 @@ an unchanged output when the tables are unchanged:
 - ``trends.csv``: does each metric rise with difficulty (``summary.trend_table``).
 - ``failures.csv``: one row per run that was not assembled, and how it ended.
 - ``figures/*.png``: Figs. 6-9, the success rate and a panel of all (``figures``).
+- a sweep only: ``points.parquet``, ``points.csv`` (one row per grid point, ``groups.by_group``)
+  and ``figures/sensitivity.png`` (each grid key's values against the metrics): the per-goal
+  rows above pool the grid points, which alone would hide what the sweep varied.
 """
 
 from __future__ import annotations
@@ -20,7 +23,7 @@ from typing import Any
 
 import pandas as pd
 
-from pipeline.analysis import compare, figures, summary
+from pipeline.analysis import compare, figures, groups, summary
 from pipeline.analysis.load import StudyTables, read_study
 from pipeline.io import write_parquet, write_text
 
@@ -34,6 +37,7 @@ class Analysis:
     trends: pd.DataFrame
     failures: pd.DataFrame
     metrics: dict[str, Any]
+    points: pd.DataFrame | None = None  # a sweep: one row per grid point, in the sweep's order
     written: list[Path] = field(default_factory=list)
 
 
@@ -43,7 +47,17 @@ def analyse(directory: Path | str) -> Analysis:
     table = summary.summary_table(tables.runs, tables.events)
     trends = summary.trend_table(tables.runs)
     failures = summary.failure_table(tables)
-    return Analysis(tables, table, trends, failures, summary.metrics(tables.runs, table, trends))
+    runs = tables.runs
+    points = groups.by_group(runs, "point") if "point" in runs and runs["point"].nunique() > 1 else None
+    return Analysis(tables, table, trends, failures, summary.metrics(runs, table, trends), points)
+
+
+def grid_keys(points: pd.Series) -> list[str]:
+    """The parameters a sweep's grid varied, read from its point labels (``k1=8,k3=16``)."""
+    keys: dict[str, None] = {}
+    for label in points.astype(str).unique():
+        keys.update({kv.split("=", 1)[0]: None for kv in label.split(",") if "=" in kv})
+    return list(keys)
 
 
 def default_output_dir(directory: Path | str) -> Path:
@@ -60,8 +74,20 @@ def write_outputs(result: Analysis, out_dir: Path, with_figures: bool = True) ->
         write_text(df.to_csv(index=False, lineterminator="\n"), out_dir / name)
     write_text(json.dumps(result.metrics, indent=2, allow_nan=False) + "\n", out_dir / "metrics.json")
     written += [out_dir / f for f in OUTPUT_FILES]
+    if result.points is not None:
+        write_parquet(result.points, out_dir / "points.parquet")
+        write_text(result.points.to_csv(index=False, lineterminator="\n"), out_dir / "points.csv")
+        written += [out_dir / "points.parquet", out_dir / "points.csv"]
     if with_figures:
         refs = compare.references(result.tables.runs)
         written += figures.save_difficulty_figures(result.summary, out_dir / "figures", refs)
+        runs = result.tables.runs
+        keys = [k for k in grid_keys(runs["point"]) if k in runs] if result.points is not None else []
+        if keys:
+            import matplotlib.pyplot as plt
+
+            fig = groups.sensitivity_figure(runs, keys)
+            written.append(figures.save_figure(fig, out_dir / "figures" / "sensitivity.png"))
+            plt.close(fig)
     result.written = written
     return written

@@ -27,7 +27,8 @@ def analyse(
     switches per part), terminations.
 
     Writes summary.parquet/.csv, metrics.json, trends.csv, failures.csv and figures/*.png
-    under [bold]STUDY_DIR/analysis/[/bold].
+    under [bold]STUDY_DIR/analysis/[/bold]. For a sweep also a row per grid point (points.parquet/.csv,
+    printed as a second table) and figures/sensitivity.png.
     """
     from pipeline.analysis.report import analyse as run_analysis
     from pipeline.analysis.report import default_output_dir, write_outputs
@@ -37,12 +38,15 @@ def analyse(
         target = out_dir or default_output_dir(study_dir)
         write_outputs(result, target, with_figures=figures)
     if not quiet:
-        _print(result)
+        _print(result, None if print_only else target)
         if not print_only:
             err.print(f"wrote {len(result.written)} files -> {target}", highlight=False)
 
 
-def _print(result: Analysis) -> None:
+FAILURES_SHOWN = 10  # a sweep can have thousands; the rest are one line and failures.csv
+
+
+def _print(result: Analysis, target: Path | None) -> None:
     from rich.table import Table
 
     s = result.summary
@@ -58,11 +62,19 @@ def _print(result: Analysis) -> None:
                       mean_std(r, "pi_budget"))
     out.print(table)
     runs = result.tables.runs
-    points = runs["point"].nunique() if "point" in runs.columns else 0
-    if points > 1:
-        out.print(f"note: a sweep of {points} grid points, pooled in each goal's row above (and in the trend test); "
-                  "`analysis/sensitivity.py` and `analysis/policies.py` break it down by parameter, "
-                  "`pipeline.analysis.groups.by_group(runs, KEY)` by any column", highlight=False, soft_wrap=True)
+    if result.points is not None:
+        pts = Table(title=f"by grid point ({len(result.points)}; the goals' rows above pool them, and so does the "
+                          "trend test)", title_justify="left")
+        longest = int(result.points["point"].astype(str).str.len().max())
+        pts.add_column("point", no_wrap=True, min_width=min(longest, 48))
+        for col in ("runs", "assembled (95 % CI)", "npl", "rpl", "switches", "pi", "pi@3/part"):
+            pts.add_column(col, justify="right")
+        for _, r in result.points.iterrows():
+            pts.add_row(str(r["point"]), str(r["runs"]),
+                        f"{r['assembled']}/{r['runs']} ({100 * r['success_lo']:.0f}-{100 * r['success_hi']:.0f} %)",
+                        mean_std(r, "npl"), mean_std(r, "rpl"), mean_std(r, "switches"), mean_std(r, "pi", ".2g"),
+                        mean_std(r, "pi_budget"))
+        out.print(pts)
     terms = [c for c in s.columns if c.startswith("term_") and c != "term_assembled"]
     why = [f"{r['goal']}: " + ", ".join(f"{c[5:]} {r[c]}" for c in terms if r[c]) for _, r in s.iterrows()
            if any(r[c] for c in terms)]
@@ -80,8 +92,12 @@ def _print(result: Analysis) -> None:
         compare = f"disk-assembly compare {d} --run {m['instance']} --by policy --out {m['instance']}.rrd"
         out.print(f"policies differ most on {m['instance']} (switches {m['low']:g}-{m['high']:g}): replay them side "
                   f"by side with {replay_hint(d, ids, compare)}", highlight=False, soft_wrap=True)
-    for _, f in result.failures.iterrows():
+    for _, f in result.failures.head(FAILURES_SHOWN).iterrows():
         view = f"disk-assembly view {d / f['run_id']}"
         out.print(f"not assembled: {f['run_id']} ({f['termination']}, {f['switches']} switches; off goal: "
                   f"{f['off_goal'] or '-'}; last: {f['last_block'] or '-'}); see it with "
                   f"{replay_hint(d, [str(f['run_id'])], view)}", highlight=False, soft_wrap=True)
+    if len(result.failures) > FAILURES_SHOWN:
+        where = f"in {target / 'failures.csv'}" if target is not None else "in failures.csv (without --print-only)"
+        out.print(f"... and {len(result.failures) - FAILURES_SHOWN} more not assembled: all "
+                  f"{len(result.failures)} {where}", highlight=False, soft_wrap=True)
