@@ -372,6 +372,12 @@ def main() -> None:
               "0.77); Dask with the settings 1.11x (median 1.08; rounds 1.08, 1.12, 1.09, 1.07, 1.07), with the "
               "defaults 1.11x (median 1.07; rounds 1.07, 1.13, 1.09, 1.07, 1.06); a one-run study 0.69 s, the "
               "2400-run sweep's efficiency 0.87, a warm session's 0.90.",
+              "- 2026-12-21 18:05, tried and not kept: the local pool's call of `load_table_libraries` (pandas, "
+              "pyarrow) moved from before its first batches to after them, since a traced sweep reached "
+              "`LocalExecutor.run` 1.1-1.3 s after its start with the import on the way: `python "
+              "benchmarks/ab_overhead.py d2f9441 --pairs 6` gave a median efficiency of 0.697 before and 0.672 "
+              "after (overhead 1.74 s and 2.05 s, worse in all six pairs; a slow hour, 12-15 ms a run). The import "
+              "beside the fork server's start costs the runs nothing; after it, it takes a core from the workers.",
               ""]
     (HERE / "scale.md").write_text("\n".join(lines) + "\n")
     print(f"written {HERE / 'scale.md'}")
