@@ -41,3 +41,14 @@ def test_the_description_is_wrapped_to_the_terminal_not_to_the_source(name):
     body = text.split("Usage:", 1)[1].split("╭", 1)[0]
     assert max(len(line.rstrip()) for line in body.splitlines()) <= 80
     assert words(render(description).plain) in words(body)
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_a_flag_shows_no_value_type(name):
+    """typer printed ``--fresh <bool>``, as if the flag took a value; options that take one keep theirs."""
+    text = rendered_help(name, 200)
+    assert "<bool>" not in text
+    for param in COMMAND.commands[name].params:  # type: ignore[attr-defined]
+        if isinstance(param, click.Option) and not param.is_flag:
+            line = next(row for row in text.splitlines() if f" {param.opts[-1]} " in row + " ")
+            assert "<" in line, (name, param.name)

@@ -36,9 +36,26 @@ def reflow(doc: str | None) -> str:
     return "\n\n".join(" ".join(line.strip() for line in p.splitlines()) for p in paragraphs)
 
 
+class _Command(typer.core.TyperCommand):
+    """A command whose flags show no value type in ``--help``: typer 0.29 printed ``--fresh <bool>``,
+    which reads as if the flag took a value (``--fresh true`` is then an unexpected argument)."""
+
+    def __init__(self, *args, **kwargs):  # noqa: ANN002, ANN003 - click's own signature
+        super().__init__(*args, **kwargs)
+        for param in self.params:
+            if getattr(param, "is_flag", False) and param.metavar is None:
+                param.metavar = ""
+
+    def get_help_option(self, ctx):  # noqa: ANN001, ANN201
+        option = super().get_help_option(ctx)
+        if option is not None and option.metavar is None:
+            option.metavar = ""
+        return option
+
+
 for command in (simulate.simulate, sweep.sweep, log.log, view.view, compare.compare, serve.serve,
                 analyse.analyse, info.policies, info.studies):
-    app.command(help=reflow(command.__doc__))(command)
+    app.command(help=reflow(command.__doc__), cls=_Command)(command)
 
 
 def main() -> None:  # pragma: no cover - the console script
