@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import numpy as np
@@ -142,3 +143,15 @@ def test_a_count_too_large_for_the_kernels_is_an_input_error(tmp_path):
     assert not (tmp_path / "s").exists()
     r = CliRunner().invoke(app, ["simulate", "--study", "smoke", "--set", "max_steps=x"])
     assert r.exit_code == 2 and "expected an int," in r.stderr
+
+
+def test_a_tolerance_as_large_as_a_disk_is_an_input_error():
+    """goal_tol=1e300 counted every part placed at step 0; mate_tol=10 towed from 10 units away."""
+    from pipeline.model.study import load_study
+
+    study = load_study("smoke")
+    spec = study.runs[0]
+    for key in ("goal_tol", "mate_tol"):
+        with pytest.raises(InputError, match=rf"params.{key}: must be smaller than the smallest disk's radius \(2.5\)"):
+            dataclasses.replace(spec, params=spec.params.replace(**{key: 2.5}))
+        dataclasses.replace(spec, params=spec.params.replace(**{key: 2.4}))  # below it: accepted

@@ -35,6 +35,19 @@ from pipeline.model.problem import (
 _STUDY_KEYS = {"name", "description", "workspace", "robot", "radii", "goals", "starts", "params"}
 
 
+def check_tolerances(problem: Problem, params: Params) -> None:
+    """The distance tolerances must be small beside the disks: ``goal_tol=1e300`` counted every
+    part as placed at step 0, and ``mate_tol=10`` towed a part from 10 units away. Params alone
+    can only check that they are positive; the bound needs the problem's radii."""
+    smallest = float(min(problem.robot_radius, float(problem.radii.min()))) if problem.n_parts else problem.robot_radius
+    for name, what in (("goal_tol", "a part that far from its goal would count as placed"),
+                       ("mate_tol", "the robot would tow a part from that far away")):
+        value = getattr(params, name)
+        if value >= smallest:
+            raise InputError(f"params.{name}: must be smaller than the smallest disk's radius ({smallest:g}) of "
+                             f"{problem.name}, got {value:g} ({what})")
+
+
 @dataclass(frozen=True, eq=False)
 class RunSpec:
     """Everything one run needs; picklable, so it can go to a worker process."""
@@ -48,6 +61,9 @@ class RunSpec:
     params: Params
     point: str = ""  # the grid point of a sweep ("k1=8,k3=16"), empty otherwise
     layout: str = ""  # the goal layout: compact or scattered (generated, paper), empty for a problem file
+
+    def __post_init__(self) -> None:
+        check_tolerances(self.problem, self.params)
 
     def __repr__(self) -> str:
         return f"RunSpec({self.study}/{self.run_id})"
