@@ -443,7 +443,7 @@ def listen_addresses(port: int) -> set[str]:
     return found
 
 
-def test_connect_streams_each_run_to_a_viewer(tmp_path, tables):
+def test_connect_streams_each_run_to_a_viewer(tmp_path, tables, study):
     """--connect: a gRPC server (`rerun --save`, headless) receives every simulated run."""
     port = free_port()
     saved = tmp_path / "live.rrd"
@@ -453,10 +453,8 @@ def test_connect_streams_each_run_to_a_viewer(tmp_path, tables):
     try:
         wait_listening(port)
         assert listen_addresses(port) == {"127.0.0.1"}
-        r = cli("simulate", "--study", "smoke", "--starts", 1, "--out", tmp_path / "s", "-q", "--no-record",
-                "--connect", port)
+        r = cli("simulate", "--study", "smoke", "--starts", 1, "--out", tmp_path / "s", "-q", "--connect", port)
         assert r.exit_code == 0, r.output
-        assert not (tmp_path / "s" / "recordings").exists()
         time.sleep(1.0)
     finally:
         server.send_signal(signal.SIGINT)
@@ -471,6 +469,13 @@ def test_connect_streams_each_run_to_a_viewer(tmp_path, tables):
     robot = st.reader(index="step", contents="/world/robot").to_arrow_table().sort_by("step")
     np.testing.assert_allclose(points(robot, "/world/robot:Points2D:positions"),
                                tables["states"]["a-00"][["robot_x", "robot_y"]].to_numpy(), atol=1e-5)
+    # the files written beside the live stream (a binary stream, its footer dropped) hold the same
+    from pipeline.sinks import rrd_framing
+
+    for rid in RUNS:
+        path = tmp_path / "s" / "recordings" / f"{rid}.rrd"
+        assert rrd_framing.is_whole(path) and rrd_framing.without_footer(path.read_bytes()) == path.read_bytes()
+    assert content(tmp_path / "s" / "recordings" / "a-00.rrd") == content(study / "recordings" / "a-00.rrd")
 
 
 def test_serve_web_binds_localhost(tables, study):

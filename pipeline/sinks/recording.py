@@ -47,9 +47,7 @@ import functools
 import hashlib
 import json
 import math
-import os
 import re
-import sys
 import warnings
 from collections.abc import Iterator, Mapping
 from pathlib import Path
@@ -489,56 +487,32 @@ def build_recording(
         raise ValueError("build_recording: give a path, a viewer address, or both")
     rec = rr.RecordingStream(APPLICATION_ID, recording_id=recording_id(str(run["study"]), str(run["run_id"])))
     rec.set_log_time_enabled(False)  # no wall clock: the same tables give the same recording
-    if connect is None:
-        with file_stream(rec, path, blueprint(_box(run))):  # type: ignore[arg-type]
-            _log_content(rec, run, bodies, states, events)
-        return
-    with io.atomic_path(path) if path is not None else _no_file() as tmp:
-        sinks: list[Any] = [rr.GrpcSink(connect)]
-        if tmp is not None:
-            # no footer (the chunk manifest for random access): ~110 KB a file, a third of a
-            # recording; the viewer, RrdReader.stream() and the catalog server read the file
-            # without it (`rerun rrd optimize` adds one). Rerun warns about it on stderr.
-            sinks.append(rr.FileSink(tmp, write_footer=False))
-        with quiet_stderr():
-            rec.set_sinks(*sinks, default_blueprint=blueprint(_box(run)))
+    with file_stream(rec, path, blueprint(_box(run)), connect=connect):
         _log_content(rec, run, bodies, states, events)
-        rec.disconnect()  # flush and close the file (then it is renamed)
 
 
 @contextlib.contextmanager
-def file_stream(rec: rr.RecordingStream, path: Path, default_blueprint: rrb.Blueprint) -> Iterator[None]:
+def file_stream(rec: rr.RecordingStream, path: Path | None, default_blueprint: rrb.Blueprint, *,
+                connect: str | None = None) -> Iterator[None]:
     """What ``rec`` logs inside the block, written to ``path`` when it ends (atomically, without
-    the footer) with ``default_blueprint`` as its layout.
+    the footer) and/or streamed to a viewer at ``connect``, with ``default_blueprint`` as its layout.
 
-    The stream is encoded in memory and written by Python, so a failed write (a full disk)
-    raises and no file is left. Rerun's FileSink logs such an error and goes on: the cut-off
-    file was renamed into place, and a study's resume reused it."""
-    memory = rec.memory_recording()
-    rec.send_blueprint(default_blueprint, make_active=False, make_default=True)
-    yield
-    io.write_bytes(without_footer(memory.drain_as_bytes()), path)
-
-
-@contextlib.contextmanager
-def _no_file() -> Iterator[None]:
-    yield None
-
-
-@contextlib.contextmanager
-def quiet_stderr() -> Iterator[None]:
-    """Silence file descriptor 2 for a moment: the footer-less FileSink's warning is printed by
-    Rerun's Rust logger when the sinks are set, and no Rerun setting turns off that one line."""
-    sys.stderr.flush()
-    saved = os.dup(2)
-    null = os.open(os.devnull, os.O_WRONLY)
-    try:
-        os.dup2(null, 2)
+    The file's stream is encoded in memory and written by Python, so a failed write (a full
+    disk) raises and no file is left. Rerun's FileSink logs such an error and goes on: the
+    cut-off file was renamed into place, and a study's resume reused it."""
+    if connect is None:
+        memory = rec.memory_recording()
+        rec.send_blueprint(default_blueprint, make_active=False, make_default=True)
         yield
-    finally:
-        os.dup2(saved, 2)
-        os.close(saved)
-        os.close(null)
+        if path is not None:
+            io.write_bytes(without_footer(memory.drain_as_bytes()), path)
+        return
+    stream = rr.binary_stream(recording=rec) if path is not None else None
+    rec.set_sinks(rr.GrpcSink(connect), *([stream] if stream is not None else []), default_blueprint=default_blueprint)
+    yield
+    rec.disconnect()  # flush both sinks: the viewer has it all, the stream its footer too
+    if stream is not None and path is not None:
+        io.write_bytes(without_footer(stream.read(flush=False) or b""), path)
 
 
 def write_run_recording(spec: RunSpec, res: RunResult, path: Path | None, *, connect: str | None = None,
