@@ -144,6 +144,7 @@ def test_analyse_breaks_a_sweep_down_by_grid_point(sweeps, tmp_path, monkeypatch
         g = runs[runs["point"] == p["point"]]
         assert p["runs"] == len(g) and p["assembled"] == g["success"].sum()
         assert p["switches_mean"] == pytest.approx(g["switches"].mean())
+        assert (p["k1"], p["k3"]) == (g["k1"].iloc[0], g["k3"].iloc[0])  # the grid keys as columns
     assert set(grid_keys(runs["point"])) == {"k1", "k3"}
     assert (out / "figures" / "sensitivity.png").stat().st_size > 10_000
     assert "by grid point (4;" in r.stdout and all(f"{label} " in r.stdout for label in points["point"])

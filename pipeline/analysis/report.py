@@ -48,7 +48,9 @@ def analyse(directory: Path | str) -> Analysis:
     trends = summary.trend_table(tables.runs)
     failures = summary.failure_table(tables)
     runs = tables.runs
-    points = groups.by_group(runs, "point") if "point" in runs and runs["point"].nunique() > 1 else None
+    points = None
+    if "point" in runs and runs["point"].nunique() > 1:  # each grid key a column too, to pivot on
+        points = groups.by_group(runs, ["point", *[k for k in grid_keys(runs["point"]) if k in runs]])
     return Analysis(tables, table, trends, failures, summary.metrics(runs, table, trends), points)
 
 
