@@ -48,6 +48,8 @@ def test_a_flag_shows_no_value_type(name):
     """typer printed ``--fresh <bool>``, as if the flag took a value; options that take one keep theirs."""
     text = rendered_help(name, 200)
     assert "<bool>" not in text
+    top = CliRunner().invoke(app, ["--help"], terminal_width=200)
+    assert top.exit_code == 0 and "--help" in top.output and "<bool>" not in top.output
     for param in COMMAND.commands[name].params:  # type: ignore[attr-defined]
         if isinstance(param, click.Option) and not param.is_flag:
             line = next(row for row in text.splitlines() if f" {param.opts[-1]} " in row + " ")

@@ -71,6 +71,7 @@ def test_the_policy_label_follows_the_defining_keys():
         assert Params().replace(policy=name).policy == name
         assert Params().replace(policy=name, k3=40.0, switch_budget=90).policy == name
     assert Params(method="planner").policy == "planner"
+    assert Params(method="planner", variant="printed", next_part="farthest").policy == "planner"  # it uses neither
     assert Params.from_mapping({"policy": "corrected", "k3_anneal": 1.5}).policy == "annealed"
     assert Params().replace(policy="sequenced", own_error=False).policy == "sequenced-sum"
     mixed = Params.from_mapping({"variant": "printed", "next_part": "farthest"})

@@ -155,3 +155,26 @@ def test_analyse_breaks_a_sweep_down_by_grid_point(sweeps, tmp_path, monkeypatch
     plain = tmp_path / "plain"
     r = runner.invoke(app, ["analyse", str(sweeps / "grid"), "--out", str(plain), "--no-figures", "-q"])
     assert r.exit_code == 0 and (plain / "points.csv").exists()  # -q writes it too
+
+
+def test_the_breakdown_groups_by_the_grid_values_not_the_derived_labels(sweeps, tmp_path):
+    """``--grid policy=printed,planner --set next_part=farthest`` labels a run by the policy its
+    parameters are (``custom`` for printed+farthest); the figure grouped by that column and
+    pooled grid points. The point's own values are what a sweep varied."""
+    from pipeline.analysis.report import with_grid_values
+
+    runs = pd.DataFrame({"point": ["policy=printed,k3=16", "policy=planner,k3=16", "policy=printed,k3=32"],
+                         "policy": ["custom", "custom", "custom"], "k3": [16.0, 16.0, 32.0]})
+    g = with_grid_values(runs)
+    assert g["policy"].tolist() == ["printed", "planner", "printed"] and g["k3"].tolist() == [16.0, 16.0, 32.0]
+    assert runs["policy"].tolist() == ["custom"] * 3  # the table itself is left as it is
+    # an analysis of a study that is no sweep removes a sweep's breakdown left in its --out
+    out = tmp_path / "a"
+    assert runner.invoke(app, ["analyse", str(sweeps / "grid"), "--out", str(out), "-q"]).exit_code == 0
+    assert (out / "points.csv").exists() and (out / "figures" / "sensitivity.png").exists()
+    one = tmp_path / "one"
+    r = runner.invoke(app, ["simulate", "--study", "smoke", "--starts", "1", "--no-record", "--no-states", "-q",
+                            "-j", "1", "--out", str(one)])
+    assert r.exit_code == 0, r.output
+    assert runner.invoke(app, ["analyse", str(one), "--out", str(out), "-q"]).exit_code == 0
+    assert not (out / "points.csv").exists() and not (out / "figures" / "sensitivity.png").exists()

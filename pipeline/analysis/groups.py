@@ -89,8 +89,8 @@ def swept_parameters(runs: pd.DataFrame) -> list[str]:
 
 
 def sensitivity_figure(runs: pd.DataFrame, params: list[str] | None = None):
-    """One column per swept parameter: success rate and each metric's mean (± std) against
-    the parameter's value, averaged over the other parameters' values."""
+    """One column per swept parameter: success rate (95 % Wilson interval) and each metric's mean
+    (± std) against the parameter's value, pooled over the other parameters' values."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -101,8 +101,10 @@ def sensitivity_figure(runs: pd.DataFrame, params: list[str] | None = None):
     fig, axes = plt.subplots(len(rows), max(1, len(params)), figsize=(3.2 * max(1, len(params)), 2.2 * len(rows)),
                              squeeze=False, sharex="col")
     for j, p in enumerate(params):
-        t = by_group(runs, p).sort_values(p)
-        x = t[p].astype(str) if t[p].dtype == object else t[p]
+        t = by_group(runs, p)  # in the order the values appear: a sweep's grid order for names
+        numeric = pd.api.types.is_numeric_dtype(t[p])
+        t = t.sort_values(p) if numeric else t
+        x = t[p] if numeric else t[p].astype(str)
         for i, m in enumerate(rows):
             ax = axes[i, j]
             if m == "success_rate":

@@ -50,7 +50,7 @@ def analyse(directory: Path | str) -> Analysis:
     runs = tables.runs
     points = None
     if "point" in runs and runs["point"].nunique() > 1:  # each grid key a column too, to pivot on
-        points = groups.by_group(runs, ["point", *[k for k in grid_keys(runs["point"]) if k in runs]])
+        points = groups.by_group(with_grid_values(runs), ["point", *grid_keys(runs["point"])])
     return Analysis(tables, table, trends, failures, summary.metrics(runs, table, trends), points)
 
 
@@ -60,6 +60,27 @@ def grid_keys(points: pd.Series) -> list[str]:
     for label in points.astype(str).unique():
         keys.update({kv.split("=", 1)[0]: None for kv in label.split(",") if "=" in kv})
     return list(keys)
+
+
+def with_grid_values(runs: pd.DataFrame) -> pd.DataFrame:
+    """``runs`` with each grid key's value as the sweep's point gave it (a number where it is one).
+
+    Not the run's own column of that name: ``policy`` names the policy a run's parameters are,
+    so ``--grid policy=printed,planner --set next_part=farthest`` labels both points ``custom``,
+    and grouping by that column pooled two grid points into one."""
+    labels = runs["point"].astype(str)
+    values: dict[str, dict[str, Any]] = {}
+    for label in labels.unique():
+        values[label] = {}
+        for kv in label.split(","):
+            if "=" in kv:
+                key, text = kv.split("=", 1)
+                try:
+                    values[label][key] = float(text)
+                except ValueError:
+                    values[label][key] = text
+    keys = grid_keys(runs["point"])
+    return runs.assign(**{k: labels.map({lab: v.get(k) for lab, v in values.items()}) for k in keys})
 
 
 def default_output_dir(directory: Path | str) -> Path:
@@ -83,13 +104,15 @@ def write_outputs(result: Analysis, out_dir: Path, with_figures: bool = True) ->
     if with_figures:
         refs = compare.references(result.tables.runs)
         written += figures.save_difficulty_figures(result.summary, out_dir / "figures", refs)
-        runs = result.tables.runs
-        keys = [k for k in grid_keys(runs["point"]) if k in runs] if result.points is not None else []
-        if keys:
+        if result.points is not None:
             import matplotlib.pyplot as plt
 
-            fig = groups.sensitivity_figure(runs, keys)
+            runs = result.tables.runs
+            fig = groups.sensitivity_figure(with_grid_values(runs), grid_keys(runs["point"]))
             written.append(figures.save_figure(fig, out_dir / "figures" / "sensitivity.png"))
             plt.close(fig)
+    if result.points is None:  # a sweep's breakdown left in this directory by an earlier analysis is not this one's
+        for stale in (out_dir / "points.parquet", out_dir / "points.csv", out_dir / "figures" / "sensitivity.png"):
+            stale.unlink(missing_ok=True)
     result.written = written
     return written

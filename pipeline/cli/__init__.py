@@ -11,12 +11,42 @@ import atexit
 import inspect
 import os
 import sys
+from typing import Any
 
 import typer
 
 from pipeline.cli import analyse, compare, info, log, serve, simulate, sweep, view
 
+
+def _no_type(option: Any) -> Any:
+    if option is not None and option.metavar is None:
+        option.metavar = ""
+    return option
+
+
+class _Command(typer.core.TyperCommand):
+    """A command whose flags show no value type in ``--help``: typer 0.29 printed ``--fresh <bool>``,
+    which reads as if the flag took a value (``--fresh true`` is then an unexpected argument)."""
+
+    def __init__(self, *args: Any, **kwargs: Any):
+        super().__init__(*args, **kwargs)
+        for param in self.params:
+            if getattr(param, "is_flag", False):
+                _no_type(param)
+
+    def get_help_option(self, ctx: Any) -> Any:
+        return _no_type(super().get_help_option(ctx))
+
+
+class _Group(typer.core.TyperGroup):
+    """The same for ``disk-assembly --help`` itself."""
+
+    def get_help_option(self, ctx: Any) -> Any:
+        return _no_type(super().get_help_option(ctx))
+
+
 app = typer.Typer(
+    cls=_Group,
     help="Reactive assembly of disk parts by a disk robot (Bozma & Koditschek 1995): "
     "simulate studies, record them for the Rerun viewer, analyse them.",
     no_args_is_help=True,
@@ -34,23 +64,6 @@ def reflow(doc: str | None) -> str:
     """
     paragraphs = inspect.cleandoc(doc or "").split("\n\n")
     return "\n\n".join(" ".join(line.strip() for line in p.splitlines()) for p in paragraphs)
-
-
-class _Command(typer.core.TyperCommand):
-    """A command whose flags show no value type in ``--help``: typer 0.29 printed ``--fresh <bool>``,
-    which reads as if the flag took a value (``--fresh true`` is then an unexpected argument)."""
-
-    def __init__(self, *args, **kwargs):  # noqa: ANN002, ANN003 - click's own signature
-        super().__init__(*args, **kwargs)
-        for param in self.params:
-            if getattr(param, "is_flag", False) and param.metavar is None:
-                param.metavar = ""
-
-    def get_help_option(self, ctx):  # noqa: ANN001, ANN201
-        option = super().get_help_option(ctx)
-        if option is not None and option.metavar is None:
-            option.metavar = ""
-        return option
 
 
 for command in (simulate.simulate, sweep.sweep, log.log, view.view, compare.compare, serve.serve,

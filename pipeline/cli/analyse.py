@@ -15,7 +15,7 @@ if TYPE_CHECKING:
 
 @user_errors
 def analyse(
-    study_dir: Annotated[Path, typer.Argument(help="A study directory written by `simulate`, e.g. runs/paper.")],
+    study_dir: Annotated[Path, typer.Argument(help="A study directory written by `simulate` or `sweep`, e.g. runs/paper.")],
     out_dir: Annotated[Path | None, typer.Option("--out", "-o", help="Output directory \\[default: STUDY_DIR/analysis].")] = None,
     figures: Annotated[bool, typer.Option("--figures/--no-figures", help="Draw the figures (PNG).")] = True,
     print_only: Annotated[bool, typer.Option("--print-only", help="Print the summary, write nothing.")] = False,

@@ -17,7 +17,7 @@ if TYPE_CHECKING:
 
 @user_errors
 def log(
-    study_dir: Annotated[Path, typer.Argument(help="A study directory written by `simulate`, e.g. runs/paper.")],
+    study_dir: Annotated[Path, typer.Argument(help="A study directory written by `simulate` or `sweep`, e.g. runs/paper.")],
     run_ids: Annotated[list[str] | None, typer.Option("--run", help="Only these runs (repeatable).")] = None,
     jobs: JobsOpt = None,
     quiet: QuietOpt = False,

@@ -73,7 +73,10 @@ _ON_OFF = ("k3_anneal", "k3_clear")
 
 
 def identity(values: dict[str, Any]) -> tuple[Any, ...]:
-    """The defining keys of a set of parameter values (a mapping with every field)."""
+    """The defining keys of a set of parameter values (a mapping with every field). The planner
+    uses none of the reactive scheme's: ``--set variant=printed`` does not make it another policy."""
+    if values["method"] == "planner":
+        return ("planner",)
     return (*(values[k] for k in DEFINING), *(float(values[k]) != 1.0 for k in _ON_OFF))
 
 

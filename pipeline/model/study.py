@@ -45,7 +45,7 @@ def check_tolerances(problem: Problem, params: Params) -> None:
         value = getattr(params, name)
         if value >= smallest:
             raise InputError(f"params.{name}: must be smaller than the smallest disk's radius ({smallest:g}) of "
-                             f"{problem.name}, got {value:g} ({what})")
+                             f"{problem.name}, got {value!r} ({what})")
 
 
 @dataclass(frozen=True, eq=False)
