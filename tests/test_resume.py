@@ -136,6 +136,7 @@ def test_a_damaged_per_run_file_is_made_again_not_reused(tmp_path, warm):
     assert not rrd_framing.is_whole(rec)
     r = CliRunner().invoke(app, args)
     assert r.exit_code == 0, r.output
+    assert "note: 2 finished runs simulated again" in r.stderr and "a-00, f-00" in r.stderr
     assert rrd_framing.is_whole(rec)
     assert (out / "recordings" / "f-00.rrd").stat().st_mtime_ns != kept  # f-00 ran again for its states
     assert read_all(out) == before  # the states tables and the study's tables, bit for bit

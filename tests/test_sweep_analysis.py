@@ -155,6 +155,8 @@ def test_analyse_breaks_a_sweep_down_by_grid_point(sweeps, tmp_path, monkeypatch
     plain = tmp_path / "plain"
     r = runner.invoke(app, ["analyse", str(sweeps / "grid"), "--out", str(plain), "--no-figures", "-q"])
     assert r.exit_code == 0 and (plain / "points.csv").exists()  # -q writes it too
+    r = runner.invoke(app, ["analyse", str(sweeps / "grid"), "--print-only", "-q"])
+    assert r.exit_code == 2 and "nothing would be written or printed" in r.stderr
 
 
 def test_the_breakdown_groups_by_the_grid_values_not_the_derived_labels(sweeps, tmp_path):

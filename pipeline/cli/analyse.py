@@ -8,6 +8,7 @@ from typing import TYPE_CHECKING, Annotated
 import typer
 
 from pipeline.cli.common import err, mean_std, out, user_errors
+from pipeline.errors import InputError
 
 if TYPE_CHECKING:
     from pipeline.analysis.report import Analysis
@@ -30,6 +31,8 @@ def analyse(
     under [bold]STUDY_DIR/analysis/[/bold]. For a sweep also a row per grid point (points.parquet/.csv,
     printed as a second table) and figures/sensitivity.png.
     """
+    if print_only and quiet:
+        raise InputError("--print-only with --quiet: nothing would be written or printed")
     from pipeline.analysis.report import analyse as run_analysis
     from pipeline.analysis.report import default_output_dir, write_outputs
 

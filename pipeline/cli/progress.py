@@ -51,6 +51,10 @@ def run_with_progress(study: Study, outputs: Outputs, executor: Executor, *, fre
             raise typer.Exit(130) from None
     for run_id, why in result.failed:
         err.print(f"[red]run {run_id} failed:[/] {escape(why)}", highlight=False)
+    if result.remade:  # even with -q: runs of a finished study were simulated again, and why
+        shown = ", ".join(result.remade[:10]) + (f" and {len(result.remade) - 10} more" if len(result.remade) > 10 else "")
+        err.print(f"note: {len(result.remade)} finished runs simulated again, as their states table or recording "
+                  f"was cut short or is not a Parquet or RRD file: {shown}", highlight=False, soft_wrap=True)
     return result
 
 

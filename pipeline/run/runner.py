@@ -80,6 +80,7 @@ class StudyOutcome:
     reused: int
     computed: int
     failed: list[tuple[str, str]] = field(default_factory=list)
+    remade: list[str] = field(default_factory=list)  # finished runs simulated again: a per-run file was not whole
 
 
 WARMED: set[tuple[str, str, str]] = set()  # the (method, policy, variant) this process has warmed up
@@ -234,14 +235,23 @@ def _run_with(study: Study, out: Outputs, executor: Executor, checkpoints: Check
         return ((not out.states or io.parquet_is_whole(out.states_dir / f"{run_id}.parquet"))
                 and (not out.record or rrd_framing.is_whole(out.recordings_dir / f"{run_id}.rrd")))
 
+    def damaged(run_id: str) -> bool:
+        """A per-run file there but not whole (a missing one is only not made yet: --record added)."""
+        states, rec = out.states_dir / f"{run_id}.parquet", out.recordings_dir / f"{run_id}.rrd"
+        return ((out.states and states.exists() and not io.parquet_is_whole(states))
+                or (out.record and rec.exists() and not rrd_framing.is_whole(rec)))
+
     ids = {spec.run_id for spec in study.runs}
     finished: set[str] = set()
+    remade: list[str] = []
     for rec in checkpoints.scan():  # one record at a time: a big study's rows are never all held
         run_id = rec["run"]["run_id"]
         if run_id in ids and kept(run_id):
             finished.add(run_id)
             if on_progress:
                 on_progress(run_id, rec["run"], True)
+        elif run_id in ids and damaged(run_id):
+            remade.append(run_id)
     todo = _by_instance([spec for spec in study.runs if spec.run_id not in finished])
     reused = len(finished)
     failed: list[tuple[str, str]] = []
@@ -258,7 +268,7 @@ def _run_with(study: Study, out: Outputs, executor: Executor, checkpoints: Check
         if on_progress:
             on_progress(spec.run_id, rec["run"], False)
     runs = build_tables(study, out, finished, checkpoints)
-    return StudyOutcome(study, out.directory, runs, reused, len(todo) - len(failed), failed)
+    return StudyOutcome(study, out.directory, runs, reused, len(todo) - len(failed), failed, remade)
 
 
 def _by_instance(specs: list[RunSpec]) -> list[RunSpec]:
