@@ -180,3 +180,20 @@ def test_the_breakdown_groups_by_the_grid_values_not_the_derived_labels(sweeps, 
     assert r.exit_code == 0, r.output
     assert runner.invoke(app, ["analyse", str(one), "--out", str(out), "-q"]).exit_code == 0
     assert not (out / "points.csv").exists() and not (out / "figures" / "sensitivity.png").exists()
+
+
+def test_a_sweeps_starts_are_the_studys_first_ones():
+    """--starts (as on simulate) and --seeds are one option: the first N configurations of the study's."""
+    import numpy as np
+
+    from pipeline.model.study import load_study
+    from pipeline.model.sweep import sweep_study
+
+    study = {r.run_id: r.problem.starts for r in load_study("smoke").runs}
+    for n in (2, 5):
+        runs = sweep_study("smoke", {"k3": [24.0]}, seeds=n).runs
+        assert len(runs) == 2 * n
+        assert all(np.array_equal(study[r.run_id.split("-", 1)[1]], r.problem.starts)
+                   for r in runs if r.run_id.split("-", 1)[1] in study)
+    r = runner.invoke(app, ["sweep", "--help"], terminal_width=200)
+    assert "--starts" in r.output and "--seeds" in r.output

@@ -32,7 +32,7 @@ def sweep(
     study: Annotated[str, typer.Option("--study", "-s", help="Built-in study name or a study file.")] = "paper",
     grid: Annotated[list[str] | None, typer.Option("--grid", help="KEY=V1,V2,... (repeatable; the sweep is the product).")] = None,
     sweep_file: Annotated[Path | None, typer.Option("--file", "-f", help="A sweep file (study, grid, seeds, set) instead of --study/--grid.")] = None,
-    seeds: Annotated[int | None, typer.Option("--seeds", min=1, help="Starting configurations per goal \\[default: the study's].")] = None,
+    seeds: Annotated[int | None, typer.Option("--seeds", "--starts", min=1, help="Starting configurations per goal: the first N of the study's (the same as simulate's --starts), or more, drawn from the same seed \\[default: the study's].")] = None,
     sets: Annotated[list[str] | None, typer.Option("--set", help="Fixed override for every point, KEY=VALUE (repeatable).")] = None,
     out_dir: Annotated[Path | None, typer.Option("--out", "-o", help="Output directory \\[default: runs/<study>-sweep].")] = None,
     executor: ExecutorOpt = "local",
