@@ -29,14 +29,23 @@ def start_numba() -> None:
     that runs the engine, a third of a worker's start. No kernel here uses BLAS, so the probe
     is told there is none (numba then refuses ``np.dot`` in a kernel, saying SciPy is
     missing). Where SciPy's linear algebra is already loaded, the probe is free and runs.
+    Numba's cffi support is left out the same way.
     """
     if "numba.np.arraymath" in sys.modules or "scipy.linalg.cython_blas" in sys.modules:
         return
     sys.modules["scipy.linalg.cython_blas"] = None  # type: ignore[assignment]  # import fails: no BLAS
+    # likewise numba's cffi support (no kernel calls a cffi function): cffi's C parser is 20-25 ms
+    # of the first kernel load; cffi itself stays importable for anything else in the process
+    cffi_there = "cffi" in sys.modules
+    if not cffi_there:
+        sys.modules["cffi"] = None  # type: ignore[assignment]
     try:
+        import numba.core.typing.cffi_utils  # noqa: F401
         import numba.np.arraymath  # noqa: F401
     finally:
         del sys.modules["scipy.linalg.cython_blas"]
+        if not cffi_there:
+            del sys.modules["cffi"]
 
 # Automaton modes (the paper's s in {next-part, mate-part, move-part}) plus a terminal state.
 MODE_NEXT = 0
