@@ -378,6 +378,11 @@ def main() -> None:
               "benchmarks/ab_overhead.py d2f9441 --pairs 6` gave a median efficiency of 0.697 before and 0.672 "
               "after (overhead 1.74 s and 2.05 s, worse in all six pairs; a slow hour, 12-15 ms a run). The import "
               "beside the fork server's start costs the runs nothing; after it, it takes a core from the workers.",
+              "- 2026-12-21 19:00, numba's cffi support left out at start (`start_numba`; cffi's C parser was 20-25"
+              " ms of a kernel load in `-X importtime`): `python benchmarks/ab_overhead.py 66d4b41 --pairs 6` gave "
+              "a median overhead of 2.12 s before and after (efficiency 0.711 and 0.723), within this VM's noise in"
+              " a slow hour (15-20 ms a run). Kept: it cannot cost anything, and a Dask worker's start is shorter "
+              "by as much.",
               ""]
     (HERE / "scale.md").write_text("\n".join(lines) + "\n")
     print(f"written {HERE / 'scale.md'}")
