@@ -187,3 +187,13 @@ def test_a_two_part_packing_is_placed_and_an_unreachable_beta_is_an_error():
     assert log10_beta(goal, radii) == pytest.approx(3.0)
     with pytest.raises(InputError, match="out of reach"):
         scaled_goal(base, radii, 999.0, np.array([40.0, 40.0]))
+
+
+def test_two_grid_points_that_set_makes_the_same_are_refused():
+    """``--grid policy=corrected,annealed --set k3_anneal=1`` ran the same scheme twice under two labels."""
+    from pipeline.errors import InputError
+    from pipeline.model.sweep import sweep_study
+
+    with pytest.raises(InputError, match="the points policy=corrected and policy=annealed run with the same"):
+        sweep_study("smoke", {"policy": ["corrected", "annealed"]}, overrides={"k3_anneal": 1.0})
+    assert len(sweep_study("smoke", {"policy": ["corrected", "annealed"]}).runs) == 2 * 6

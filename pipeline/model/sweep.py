@@ -89,6 +89,7 @@ def sweep_study(
             raise InputError(f"--grid {k}: {same[0]!r} and {same[1]!r} would share the point label "
                              f"{k}={_label(same[0])}; give values that differ in 6 significant digits")
     width = len(str(len(points) - 1))
+    seen: dict[tuple[Any, ...], str] = {}
     for index, point in enumerate(points):
         label = ",".join(f"{key}={_label(v)}" for key, v in point.items())
         # runs share their Params object (the study's): validate each point's once, not per run
@@ -99,6 +100,12 @@ def sweep_study(
                 # --set again after the point: a grid policy's preset must not undo a fixed override
                 params = at_point[id(r.params)] = r.params.replace(**point, **fixed)
             runs.append(replace(r, run_id=f"p{index:0{width}d}-{r.run_id}", params=params, point=label))
+        signature = tuple(tuple(sorted(q.as_dict().items())) for q in at_point.values())
+        if signature in seen:  # e.g. --grid policy=corrected,annealed --set k3_anneal=1: one scheme twice
+            raise InputError(f"--grid: the points {seen[signature]} and {label} run with the same parameters "
+                             f"(--set {', '.join(sorted(fixed)) or '...'} undoes what tells them apart); "
+                             "drop one or the --set")
+        seen[signature] = label
     sweep_name = name or f"{st.name}-sweep"
     spec = {"sweep": {"study": st.spec, "grid": grid, "seeds": seeds, "set": overrides or {}}}
     return Study(sweep_name, f"{st.name} over {' x '.join(f'{k}({len(v)})' for k, v in grid.items())}",
