@@ -15,7 +15,9 @@ idle cores). Every figure is a whole `disk-assembly` process, as a user runs it:
 4. A large sweep (the paper study over k1 x k3 x policy, 10 500 runs, states off) on that
    cluster: wall, runs/s, the client's peak memory; killed after about 40 % and resumed (runs
    kept, none run twice); its tables compared with the same sweep on the local pool.
-5. For comparison, the one figure that is not a whole command: the 600-run sweep repeated in one
+5. The same sweep through a warm daemon started beforehand (``disk-assembly daemon start``), in the
+   same rounds: the local pool with the command's start paid once, as the running clusters pay theirs.
+6. For comparison, the one figure that is not a whole command: the 600-run sweep repeated in one
    Python process whose pool is warm (``bench_warm_session.py``), the efficiency without the
    command's fixed cost.
 
@@ -129,6 +131,7 @@ def main() -> None:
     ap.add_argument("--skip-big", action="store_true", help="only --help and the 600-run sweep")
     a = ap.parse_args()
     cores = len(os.sched_getaffinity(0))
+    os.environ["DISK_ASSEMBLY_DAEMON"] = "off"  # a cold command is a cold command; the daemon's runs say so
     lines = ["# Studies at scale", "",
              f"`python benchmarks/bench_scale.py` on {platform.machine()}, {cores} cores, "
              f"{time.strftime('%Y-%m-%d %H:%M')}, load average before: {os.getloadavg()[0]:.2f}.", ""]
@@ -143,20 +146,27 @@ def main() -> None:
         cluster = [q for m in members.values() for q in m]
         address = clusters["tuned"][0]
         on_dask = ["--executor", "dask", "--scheduler", address]
+        daemon = {**os.environ, "DISK_ASSEMBLY_DAEMON": "on", "DISK_ASSEMBLY_DAEMON_DIR": str(tmp / "daemon")}
         try:
+            wall(["daemon", "start"], env=daemon, stdout=subprocess.DEVNULL)
             for name, (addr, _) in clusters.items():  # the workers load the kernels
                 wall([*SWEEP_600, "--out", str(tmp / f"dwarm-{name}"), "--executor", "dask", "--scheduler", addr])
             freeze(cluster, True)
             wall([*SWEEP_600, "--out", str(tmp / "warm")])  # numba cache warm, files cached
+            wall([*SWEEP_600, "--out", str(tmp / "warm-daemon")], env=daemon)
             # rounds of local then Dask (both clusters, in turn first), so that a drift of the machine's
             # speed hits all alike; a cluster is stopped (SIGSTOP) while it is not the one running, so
             # its idle loops take no CPU
             local: list[tuple[float, float]] = []
+            warm: list[tuple[float, float]] = []
             dask: dict[str, list[float]] = {name: [] for name in clusters}
             for k in range(ROUNDS):
                 out = tmp / f"local{k}"
                 w = wall([*SWEEP_600, "--out", str(out)])
                 local.append((w, compute_sum(out)))
+                out = tmp / f"daemon{k}"
+                w = wall([*SWEEP_600, "--out", str(out)], env=daemon)
+                warm.append((w, compute_sum(out)))
                 for name in (("tuned", "default") if k % 2 == 0 else ("default", "tuned")):
                     freeze(members[name], False)
                     dask[name].append(wall([*SWEEP_600, "--out", str(tmp / f"dask-{name}{k}"), "--executor", "dask",
@@ -167,6 +177,12 @@ def main() -> None:
             best = {name: min(v) for name, v in dask.items()}
             rounds = {name: [dk / lk for (lk, _), dk in zip(local, v)] for name, v in dask.items()}
             print(f"600-run sweep, local pool: {lw:.2f} s wall, {lc:.2f} s compute, efficiency {eff:.2f}")
+            ww, wc = min(warm)
+            weff = wc / (ww * cores)
+            effs = {"cold": [c / (w * cores) for w, c in local], "daemon": [c / (w * cores) for w, c in warm]}
+            print(f"600-run sweep, local pool from the daemon: {ww:.2f} s wall, {wc:.2f} s compute, efficiency "
+                  f"{weff:.2f}; median efficiency of the rounds: cold {statistics.median(effs['cold']):.3f}, "
+                  f"daemon {statistics.median(effs['daemon']):.3f}")
             for name in clusters:
                 print(f"600-run sweep, dask ({name}): {best[name]:.2f} s wall ({best[name] / lw:.2f} x local; median "
                       f"of the rounds {statistics.median(rounds[name]):.2f}; round by round "
@@ -174,6 +190,9 @@ def main() -> None:
             one = min(wall(["simulate", "--study", "paper", "--run", "a-00", "--no-states", "--no-record", "-q",
                             "--out", str(tmp / f"one{k}")]) for k in range(3))
             print(f"a one-run study: {one:.2f} s (the fixed cost of a command)")
+            one_warm = min(wall(["simulate", "--study", "paper", "--run", "a-00", "--no-states", "--no-record", "-q",
+                                 "--out", str(tmp / f"one-daemon{k}")], env=daemon) for k in range(3))
+            print(f"a one-run study from the daemon: {one_warm:.2f} s")
             two = min(wall(["simulate", "--study", "paper", "--run", "a-00", "--run", "b-00", "--no-states",
                             "--no-record", "-q", "--out", str(tmp / f"two{k}")]) for k in range(3))
             print(f"a two-run study: {two:.2f} s (the fixed cost of a command on the local pool)")
@@ -191,6 +210,8 @@ def main() -> None:
             for p in procs[::-1]:
                 p.kill()
             raise
+        finally:
+            subprocess.run([*CLI, "daemon", "stop"], env=daemon, stdout=subprocess.DEVNULL, check=False)
         freeze(cluster, False)
         for p in clusters.pop("default")[1][::-1]:  # the large sweep runs on the tuned cluster alone
             p.kill()
@@ -200,11 +221,18 @@ def main() -> None:
                       f"| executor | wall (best of {ROUNDS}) | sum of compute_s | efficiency | vs local (best) | "
                       "vs local (median of the rounds) |", "|---|---|---|---|---|---|",
                       f"| local pool ({cores} processes) | {lw:.2f} s | {lc:.2f} s | {eff:.2f} | 1.00 | 1.00 |",
+                      f"| local pool, each command forked from a running daemon (`disk-assembly daemon start`) | "
+                      f"{ww:.2f} s | {wc:.2f} s | {weff:.2f} | {ww / lw:.2f} | "
+                      f"{statistics.median(w / lw_ for (w, _), (lw_, _) in zip(warm, local)):.2f} |",
                       *(f"| Dask, running cluster (2 workers x 1 thread), {DESCRIBE[name]} | {best[name]:.2f} s | | | "
                         f"{best[name] / lw:.2f} | {statistics.median(rounds[name]):.2f} |" for name in best), "",
                       f"- {ROUNDS} rounds, each the local pool then both clusters (in turn first; a cluster stopped "
                       "while it is not the one running). Against the local pool round by round: "
                       + "; ".join(f"{name} {', '.join(f'{r:.2f}' for r in rounds[name])}" for name in rounds) + ".",
+                      "- Efficiency round by round: cold " + ", ".join(f"{e:.2f}" for e in effs["cold"])
+                      + f" (median {statistics.median(effs['cold']):.2f}); from the daemon "
+                      + ", ".join(f"{e:.2f}" for e in effs["daemon"]) + f" (median {statistics.median(effs['daemon']):.2f}).",
+                      f"- A one-run study from the daemon (best of 3): {one_warm:.2f} s.",
                       f"- The fixed cost of a command (best of 3): {one:.2f} s for a one-run study (`simulate --run "
                       f"a-00`, run in the command's own process), {two:.2f} s for a two-run study (`--run a-00 --run "
                       "b-00`, on the local pool: its fork server and two workers).",
@@ -383,6 +411,10 @@ def main() -> None:
               "a median overhead of 2.12 s before and after (efficiency 0.711 and 0.723), within this VM's noise in"
               " a slow hour (15-20 ms a run). Kept: it cannot cost anything, and a Dask worker's start is shorter "
               "by as much.",
+              "- 2026-12-21 14:37, the full run this file showed until 20:21, before the warm daemon: `--help` "
+              "0.168 s, the 600-run sweep 4.16 s on the local pool (efficiency 0.75); Dask with the settings 1.09x "
+              "(median 1.09), with the defaults 1.12x (median 1.12); a one-run study 0.84 s, a two-run study 0.90 "
+              "s, the 2400-run sweep's efficiency 0.85, a warm session's 0.89.",
               ""]
     (HERE / "scale.md").write_text("\n".join(lines) + "\n")
     print(f"written {HERE / 'scale.md'}")

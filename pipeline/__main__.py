@@ -1,5 +1,5 @@
 """``python -m pipeline``: the same as the ``disk-assembly`` console script."""
 
-from pipeline.cli import main
+from pipeline.launch import main
 
 main()

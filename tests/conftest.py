@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import signal
 
 import numpy as np
@@ -18,6 +19,11 @@ BOX = np.array([0.0, 40.0, 0.0, 40.0])
 # and they would fail at their timeouts. Take Ctrl-C back; children then inherit the default.
 if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
     signal.signal(signal.SIGINT, signal.default_int_handler)
+
+
+# A developer's running daemon (`disk-assembly daemon start`) must not run the suite's commands:
+# they are the cold path under test. tests/test_daemon.py turns it back on for its own daemons.
+os.environ["DISK_ASSEMBLY_DAEMON"] = "off"
 
 
 def random_problem(seed: int, n: int = 4, box: np.ndarray = BOX, rho_r: float = 2.0) -> Problem:

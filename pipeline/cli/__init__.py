@@ -1,4 +1,4 @@
-"""Command line: ``disk-assembly simulate | sweep | log | view | compare | serve | analyse | policies | studies``.
+"""Command line: ``disk-assembly simulate | sweep | log | view | compare | serve | analyse | policies | studies | daemon``.
 
 Thin on purpose: each command module parses, calls the package, reports; this module only
 assembles them into one typer app. Errors a user can cause arrive as InputError and leave
@@ -15,7 +15,7 @@ from typing import Any
 
 import typer
 
-from pipeline.cli import analyse, compare, info, log, serve, simulate, sweep, view
+from pipeline.cli import analyse, compare, daemon, info, log, serve, simulate, sweep, view
 
 
 def _no_type(option: Any) -> Any:
@@ -69,6 +69,12 @@ def reflow(doc: str | None) -> str:
 for command in (simulate.simulate, sweep.sweep, log.log, view.view, compare.compare, serve.serve,
                 analyse.analyse, info.policies, info.studies):
     app.command(help=reflow(command.__doc__), cls=_Command)(command)
+
+daemon_app = typer.Typer(cls=_Group, no_args_is_help=True, rich_markup_mode="rich", add_completion=False,
+                         help=reflow(daemon.__doc__))
+for command in (daemon.start, daemon.stop, daemon.status):
+    daemon_app.command(help=reflow(command.__doc__), cls=_Command)(command)
+app.add_typer(daemon_app, name="daemon")
 
 
 def main() -> None:  # pragma: no cover - the console script

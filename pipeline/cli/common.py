@@ -15,7 +15,17 @@ from rich.markup import escape
 from pipeline.errors import InputError
 
 err = Console(stderr=True)
-out = Console(width=None if sys.stdout.isatty() else 120)  # logs and CI: no wrapped tables
+out = Console()
+
+
+def bind_consoles() -> None:
+    """Fit the consoles to this process's terminal: at import, and again in a command the warm
+    daemon runs, whose stdout and stderr are its client's (every module holds these two objects)."""
+    err.__init__(stderr=True)  # type: ignore[misc]
+    out.__init__(width=None if sys.stdout.isatty() else 120)  # type: ignore[misc] # logs, CI: no wrapped tables
+
+
+bind_consoles()
 
 F = TypeVar("F", bound=Callable[..., Any])
 

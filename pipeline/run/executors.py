@@ -36,6 +36,19 @@ def default_jobs() -> int:
         return max(1, os.cpu_count() or 1)
 
 
+_FORK_WORKERS = False
+
+
+def fork_workers_from_this_process() -> None:
+    """Make local pools fork their workers from this process rather than from a fork server.
+
+    For a command run by the warm daemon (:mod:`pipeline.cli.daemon_server`): it has imported
+    everything and loaded the kernels already, so a plain fork of it is a warm worker, where a
+    fork server would start cold (a second)."""
+    global _FORK_WORKERS
+    _FORK_WORKERS = True
+
+
 def _ignore_sigint() -> None:
     # Ctrl-C goes to the whole process group: let the parent alone decide what stops.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
@@ -117,7 +130,9 @@ class LocalExecutor:
     def start(self) -> LocalExecutor:
         """Start the fork server now (it imports ``preload`` while the caller goes on)."""
         if self._ctx is None:
-            if "forkserver" in mp.get_all_start_methods():
+            if _FORK_WORKERS:
+                self._ctx = mp.get_context("fork")
+            elif "forkserver" in mp.get_all_start_methods():
                 from multiprocessing import forkserver
 
                 self._ctx = mp.get_context("forkserver")

@@ -1,0 +1,18 @@
+"""The ``disk-assembly`` console script: hand the command to this checkout's warm daemon if one
+serves it (:mod:`pipeline.daemon_link`, a few milliseconds), or else run it here, cold."""
+
+from __future__ import annotations
+
+import os
+import sys
+
+
+def main() -> None:  # pragma: no cover - the console script
+    from pipeline.daemon_link import run_in_daemon
+
+    code = run_in_daemon(sys.argv[1:])
+    if code is not None:
+        os._exit(code)
+    from pipeline.cli import main as cold
+
+    cold()
