@@ -43,6 +43,22 @@ def test_round_trip(tmp_path):
     np.testing.assert_array_equal(again.goals, prob.goals)
 
 
+def test_a_problem_maps_to_plain_python_floats_equal_to_its_arrays():
+    """study.json and the fingerprint hold these values: numpy scalars would not serialise alike."""
+    from pipeline.model.study import load_study
+
+    for spec in load_study("paper").runs[:30]:
+        p = spec.problem
+        m = problem_to_mapping(p)
+        flat = [*m["workspace"].values(), m["robot"]["radius"], *m["robot"]["start"],
+                *(v for part in m["parts"] for v in (part["radius"], *part["start"], *part["goal"]))]
+        assert all(type(v) is float for v in flat)
+        assert flat == [*map(float, p.box), p.robot_radius, *map(float, p.robot_start),
+                        *(v for i in range(p.n_parts) for v in (float(p.radii[i]), *map(float, p.starts[i]),
+                                                               *map(float, p.goals[i])))]
+        assert yaml.safe_load(yaml.safe_dump(m)) == m
+
+
 def test_cli_runs_a_problem_file(tmp_path, warm):
     path = write(tmp_path, GOOD)
     r = runner.invoke(app, ["simulate", "--problem", str(path), "--out", str(tmp_path / "out")])

@@ -15,6 +15,7 @@ kernels): a command's tables do not depend on whether a daemon ran it (``tests/t
 from __future__ import annotations
 
 import atexit
+import gc
 import io
 import os
 import select
@@ -148,6 +149,8 @@ def _refusal(msg: dict[str, Any], fingerprint: str, env: dict[str, str]) -> tupl
 def serve(path: Path, idle_s: float) -> None:
     """Accept commands on ``path`` until ``stop``, SIGTERM, or ``idle_s`` without one running or starting."""
     warm()
+    gc.collect()
+    gc.freeze()  # a fork's collections skip the daemon's objects: no pauses over them, no pages copied
     fingerprint = daemon_link.fingerprint()
     env = daemon_link.import_time_env(os.environ)
     listener = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)

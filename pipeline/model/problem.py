@@ -245,15 +245,14 @@ def load_problem(path: Path) -> tuple[Problem, dict[str, Any]]:
 
 def problem_to_mapping(p: Problem, params: dict[str, Any] | None = None) -> dict[str, Any]:
     """The inverse of problem_from_mapping (for writing problem files and study.json)."""
+    # tolist: the same Python floats as float() of each element, a tenth of the time (study.json
+    # and the fingerprint map every run's problem before the first run starts: 0.2 s for 600 runs)
+    starts, goals = p.starts.tolist(), p.goals.tolist()
     out: dict[str, Any] = {
         "name": p.name,
-        "workspace": dict(zip(("xmin", "xmax", "ymin", "ymax"), map(float, p.box))),
-        "robot": {"radius": p.robot_radius, "start": [float(v) for v in p.robot_start]},
-        "parts": [
-            {"radius": float(p.radii[i]), "start": [float(v) for v in p.starts[i]],
-             "goal": [float(v) for v in p.goals[i]]}
-            for i in range(p.n_parts)
-        ],
+        "workspace": dict(zip(("xmin", "xmax", "ymin", "ymax"), p.box.tolist())),
+        "robot": {"radius": p.robot_radius, "start": p.robot_start.tolist()},
+        "parts": [{"radius": r, "start": s, "goal": g} for r, s, g in zip(p.radii.tolist(), starts, goals)],
     }
     if params:
         out["params"] = dict(params)

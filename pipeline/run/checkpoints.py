@@ -6,7 +6,8 @@ hands before the next run is reported, so a killed process keeps every run it re
 cost of one ``write`` a run. (A JSON file a run, written and renamed, cost the parent about a
 millisecond a run, up to several for runs with hundreds of events: as much as a short run.
 MessagePack gives back the same Python types as JSON did, NaN included, ten times faster.)
-A run is finished iff a whole record with the study's fingerprint holds it; a record cut off by
+A run is finished iff a whole record with the study's fingerprint (or that of a smaller study the
+directory held before, every run of which this one has unchanged) holds it; a record cut off by
 a kill does not decode and its run is simply redone. Sessions never share a log (the
 directory's writer lock allows one writer at a time, and every session starts a new file), so
 a torn record can only be the last of an old log.
@@ -60,9 +61,13 @@ def _event_rows(record: dict[str, Any]) -> int:
 class Checkpoints:
     """The finished runs of one study directory under one fingerprint."""
 
-    def __init__(self, directory: Path, fingerprint: str):
+    def __init__(self, directory: Path, fingerprint: str, earlier: frozenset[str] = frozenset()):
+        """``earlier``: the fingerprints of smaller studies this one took the directory over from
+        (``runner.prepare_directory``), whose records hold runs of this study too. New records
+        carry ``fingerprint``."""
         self.directory = directory
         self.fingerprint = fingerprint
+        self._accepted = frozenset([fingerprint, *earlier])
         self._where: dict[str, tuple[Path, int, int]] = {}  # run id -> (log, offset, length)
         self._events: dict[str, int] = {}  # run id -> its number of event rows
         self._log: IO[bytes] | None = None
@@ -74,7 +79,7 @@ class Checkpoints:
         logs = sorted(self.directory.glob(f"*{SUFFIX}")) if self.directory.is_dir() else []
         for log in logs:
             for offset, length, rec in _records(log):
-                if rec.get("fingerprint") != self.fingerprint:
+                if rec.get("fingerprint") not in self._accepted:
                     continue
                 run_id = rec.get("run", {}).get("run_id")
                 if run_id is None or run_id in self._where:

@@ -2,7 +2,8 @@
 
 Layout of ``runs/<study>/``::
 
-    study.json              the resolved study (every run's problem and parameters) + fingerprint
+    study.json              the resolved study (every run's problem and parameters), its fingerprint,
+                            the code's, and the earlier (smaller) studies it took the directory over from
     runs.parquet            one row per run            } built from the checkpoints, in study
     bodies.parquet          one row per run and body   } order, once every run is finished
     events.parquet          every switch event         }
@@ -162,8 +163,33 @@ def execute_run(task: tuple[RunSpec, Outputs]) -> dict[str, Any]:
 STUDY_MARKERS = ("study.json", "runs.parquet", ".checkpoints")  # any one: a directory a study wrote
 
 
-def prepare_directory(study: Study, out: Outputs, fresh: bool, fp: str | None = None) -> None:
-    """Create or check the study directory; refuse to mix results of different studies."""
+def _effective_runs(resolved: dict[str, Any]) -> dict[str, str]:
+    """Each run's id -> everything that decides its rows (its problem, seed, point and effective
+    parameters), as canonical JSON: what two studies must agree on to share a finished run."""
+    base = resolved["params"]
+    return {r["run_id"]: json.dumps({**r, "params": r["params"] or base}, sort_keys=True) for r in resolved["runs"]}
+
+
+def _grows(old: dict[str, Any], resolved: dict[str, Any], study: Study) -> bool:
+    """Whether ``study`` holds every run of the study ``old`` (a study.json) unchanged, under the
+    same code: a larger selection of the same study, more starts, or a sweep with more points."""
+    from pipeline.model.study import code_fingerprint
+
+    if old.get("code") != code_fingerprint() or old.get("name") != study.name or "runs" not in old:
+        return False
+    theirs = _effective_runs(json.loads(json.dumps(resolved)))  # the same JSON types as the file's
+    return all(theirs.get(run_id) == blob for run_id, blob in _effective_runs(old).items())
+
+
+def prepare_directory(study: Study, out: Outputs, fresh: bool, fp: str | None = None) -> frozenset[str]:
+    """Create or check the study directory; refuse to mix results of different studies.
+
+    A directory that holds a smaller study whose every run this one has unchanged (``--goal a``
+    then every goal, ``--starts 5`` then 25, a sweep then the same sweep with more points) is
+    taken over: its finished runs count as this study's. Returns the fingerprints of the
+    earlier studies whose checkpoints are reused so."""
+    from pipeline.model.study import code_fingerprint
+
     d = out.directory
     meta = d / "study.json"
     resolved = study.resolved() if fresh or not meta.exists() else None  # once: for the hash and study.json
@@ -177,24 +203,34 @@ def prepare_directory(study: Study, out: Outputs, fresh: bool, fp: str | None = 
             shutil.rmtree(d / name, ignore_errors=True)
         for f in ("runs.parquet", "bodies.parquet", "events.parquet", "timings.parquet", "study.json"):
             (d / f).unlink(missing_ok=True)
+    earlier: frozenset[str] = frozenset()
+    rewrite = False
     if meta.exists():
         try:
             old = json.loads(meta.read_text(encoding="utf-8"))
         except ValueError:
             raise InputError(f"{meta}: corrupt; use --fresh to start this study directory anew") from None
         if old.get("fingerprint") != fp:
-            raise InputError(
-                f"{d}: holds results of a different study, selection of its runs (--run, --goal, --starts), "
-                f"parameters or engine version (fingerprint {old.get('fingerprint')} != {fp}); use --out DIR "
-                "for a new directory, or --fresh to delete them all and start anew"
-            )
+            resolved = resolved or study.resolved()
+            if not _grows(old, resolved, study):
+                raise InputError(
+                    f"{d}: holds results of a different study, selection of its runs (--run, --goal, --starts), "
+                    f"parameters or engine version (fingerprint {old.get('fingerprint')} != {fp}), and this study "
+                    "does not hold all of its runs unchanged; use --out DIR for a new directory, or --fresh to "
+                    "delete them all and start anew"
+                )
+            earlier, rewrite = frozenset([old["fingerprint"], *old.get("includes", [])]), True
+        else:  # this study, again: with what it took over then
+            earlier = frozenset(old.get("includes", []))
     d.mkdir(parents=True, exist_ok=True)
     for sub in ("", "states", "recordings", ".checkpoints"):  # where a study writes; nothing of the user's
         io.clean_partial_files(d / sub, recursive=False)
-    if not meta.exists():
+    if rewrite or not meta.exists():  # replaced at once (atomically) when this study takes a smaller one over
         # compact: json's C encoder does not indent, and study.json holds every run's problem
-        io.write_text(json.dumps({"format": FORMAT_VERSION, "fingerprint": fp, **(resolved or study.resolved())},
-                                 separators=(",", ":")), meta)
+        io.write_text(json.dumps({"format": FORMAT_VERSION, "fingerprint": fp, "code": code_fingerprint(),
+                                  **({"includes": sorted(earlier)} if earlier else {}),
+                                  **(resolved or study.resolved())}, separators=(",", ":")), meta)
+    return earlier
 
 
 def run_study(
@@ -216,11 +252,11 @@ def run_study(
 
 def _run_study(study: Study, out: Outputs, executor: Executor, fresh: bool,
                on_progress: Callable[[str, dict[str, Any] | None, bool], None] | None) -> StudyOutcome:
-    prepare_directory(study, out, fresh)
+    earlier = prepare_directory(study, out, fresh)
     fp = study.fingerprint()
     # only the finished runs' ids are held: their rows are read back from the checkpoints
     # when the tables are built, chunk by chunk, so memory does not grow with the study
-    checkpoints = Checkpoints(out.checkpoints_dir, fp)
+    checkpoints = Checkpoints(out.checkpoints_dir, fp, earlier)
     try:
         return _run_with(study, out, executor, checkpoints, on_progress)
     finally:

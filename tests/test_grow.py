@@ -1,0 +1,71 @@
+"""A study directory grows: a larger selection of the same study, or a sweep with more points,
+takes over a smaller one's directory and its finished runs, and ends with the tables a fresh
+run of the larger study gives."""
+
+from __future__ import annotations
+
+import json
+
+from typer.testing import CliRunner
+
+from pipeline.cli import app
+from pipeline.run.checkpoints import checkpointed
+
+from .test_study import read_all
+
+runner = CliRunner()
+SIM = ["simulate", "--study", "smoke", "--no-record", "-q", "-j", "1"]
+
+
+def invoke(*args: str):
+    r = runner.invoke(app, list(args))
+    return r
+
+
+def test_a_larger_selection_takes_the_smaller_ones_runs_over(tmp_path, warm):
+    d, fresh = tmp_path / "grown", tmp_path / "fresh"
+    assert invoke(*SIM, "--goal", "a", "--starts", "2", "--out", str(d)).exit_code == 0
+    assert len(checkpointed(d)) == 2
+    r = invoke(*SIM, "--goal", "a", "--out", str(d))  # 3 starts: one more run
+    assert r.exit_code == 0, r.output
+    assert len(checkpointed(d)) == 3  # the two finished runs were not simulated again
+    r = invoke(*SIM, "--out", str(d))  # both goals, in a chain of three studies
+    assert r.exit_code == 0, r.output
+    assert len(checkpointed(d)) == 6
+    meta = json.loads((d / "study.json").read_text())
+    assert len(meta["includes"]) == 2 and len(meta["runs"]) == 6
+    r = invoke(*SIM, "--out", str(d))  # the same study again: everything reused, the older runs too
+    assert r.exit_code == 0, r.output
+    assert len(checkpointed(d)) == 6
+    assert invoke(*SIM, "--out", str(fresh)).exit_code == 0
+    got, want = read_all(d), read_all(fresh)
+    assert got.keys() == want.keys() and len(got) == 3 + 6
+    for k in got:
+        assert got[k] == want[k], k
+
+
+def test_a_sweep_with_more_points_reuses_the_points_it_had(tmp_path, warm):
+    d, fresh = tmp_path / "grown", tmp_path / "fresh"
+    base = ["sweep", "--study", "smoke", "-q", "-j", "1"]
+    assert invoke(*base, "--grid", "k3=16,24", "--out", str(d)).exit_code == 0
+    r = invoke(*base, "--grid", "k3=16,24,32", "--out", str(d))
+    assert r.exit_code == 0, r.output
+    assert len(checkpointed(d)) == 18  # 12 runs reused, 6 simulated
+    assert invoke(*base, "--grid", "k3=16,24,32", "--out", str(fresh)).exit_code == 0
+    got, want = read_all(d), read_all(fresh)
+    assert got.keys() == want.keys()
+    for k in got:
+        assert got[k] == want[k], k
+
+
+def test_a_smaller_or_changed_study_is_still_refused(tmp_path, warm):
+    d = tmp_path / "study"
+    assert invoke(*SIM, "--goal", "a", "--out", str(d)).exit_code == 0
+    before = (d / "study.json").read_bytes(), (d / "runs.parquet").read_bytes()
+    for args in (["--goal", "a", "--starts", "2"],  # fewer runs: the tables would lose some
+                 ["--set", "k3=32"],  # every run, with other parameters
+                 ["--goal", "f"]):  # no run in common
+        r = invoke(*SIM, *args, "--out", str(d))
+        assert r.exit_code == 2 and "does not hold all of its runs unchanged" in r.output, r.output
+    assert ((d / "study.json").read_bytes(), (d / "runs.parquet").read_bytes()) == before
+    assert len(checkpointed(d)) == 3
