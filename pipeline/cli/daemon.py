@@ -7,6 +7,7 @@ workers are forks of a process that has loaded the kernels already (:mod:`pipeli
 
 from __future__ import annotations
 
+import fcntl
 import os
 import subprocess
 import sys
@@ -61,6 +62,13 @@ def start(
     without it, and stops. Set DISK_ASSEMBLY_DAEMON=off to bypass a running daemon.
     """
     path = daemon_link.socket_path()
+    _private_dir(path.parent)
+    with open(path.with_suffix(".start.lock"), "w") as lock:  # two starts at once: the second waits, then finds it
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        _start(path, idle)
+
+
+def _start(path: Path, idle: float) -> None:
     info = daemon_link.request({"ping": True}, path)
     if info is not None and info.get("fingerprint") == daemon_link.fingerprint():
         out.print(f"daemon already running (pid {info['pid']}, {path})")
@@ -68,7 +76,6 @@ def start(
     if info is not None:  # started from other code: replace it
         daemon_link.request({"stop": True}, path)
         _wait_gone(int(info["pid"]), path)
-    _private_dir(path.parent)
     log = path.with_suffix(".log")
     t0 = time.perf_counter()
     with open(log, "wb") as fh:
