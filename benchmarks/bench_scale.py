@@ -415,6 +415,11 @@ def main() -> None:
               "0.168 s, the 600-run sweep 4.16 s on the local pool (efficiency 0.75); Dask with the settings 1.09x "
               "(median 1.09), with the defaults 1.12x (median 1.12); a one-run study 0.84 s, a two-run study 0.90 "
               "s, the 2400-run sweep's efficiency 0.85, a warm session's 0.89.",
+              "- 2026-12-21 20:21 (`--skip-big`, the first run with the warm daemon, 3bdc562; `--help` 0.365 s): "
+              "the 600-run sweep 5.70 s on the local pool (efficiency 0.70, median of the rounds 0.72) and 4.70 s "
+              "from the daemon (0.85, median 0.85, rounds 0.84-0.88); Dask with the settings 1.19x (median 1.21), "
+              "with the defaults 1.22x (median 1.24); a one-run study 1.30 s cold and 0.29 s from the daemon, the "
+              "2400-run sweep's efficiency 0.86, a warm session's 0.88.",
               ""]
     (HERE / "scale.md").write_text("\n".join(lines) + "\n")
     print(f"written {HERE / 'scale.md'}")
