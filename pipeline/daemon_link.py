@@ -33,6 +33,8 @@ OFF_VALUES = frozenset({"0", "off", "no", "false"})
 IMPORT_TIME_ENV = ("NUMBA_", "PYTHON", "OMP_", "OPENBLAS_", "MKL_", "RERUN", "ARROW_", "PANDAS_")
 _HEADER = struct.Struct("!I")
 INTERRUPT = b"I"  # client -> command: Ctrl-C (or SIGTERM, SIGHUP) reached the client
+GO = b"G"  # client -> command: start (the client has the command's pid and waits for its status)
+ANSWER_TIMEOUT_S = 10.0
 
 
 def package_dir() -> Path:
@@ -92,14 +94,19 @@ def _read_exactly(sock: socket.socket, n: int, got: bytes = b"") -> bytes:
 def receive(sock: socket.socket, max_fds: int = 0) -> tuple[dict[str, Any], list[int]]:
     if max_fds:
         data, fds, _, _ = socket.recv_fds(sock, 65536, max_fds)
-        if not data:
-            raise ConnectionError("the other side closed the connection")
     else:
         data, fds = b"", []
-    data = _read_exactly(sock, _HEADER.size, data)
-    (n,) = _HEADER.unpack(data[:_HEADER.size])
-    body = _read_exactly(sock, _HEADER.size + n, data)[_HEADER.size:]
-    return json.loads(body), list(fds)
+    try:
+        if max_fds and not data:
+            raise ConnectionError("the other side closed the connection")
+        data = _read_exactly(sock, _HEADER.size, data)
+        (n,) = _HEADER.unpack(data[:_HEADER.size])
+        body = _read_exactly(sock, _HEADER.size + n, data)[_HEADER.size:]
+        return json.loads(body), list(fds)
+    except BaseException:
+        for fd in fds:  # a request cut short: its descriptors are not left open in the daemon
+            os.close(fd)
+        raise
 
 
 def connect(path: Path | None = None, timeout_s: float = 2.0) -> socket.socket | None:
@@ -130,10 +137,39 @@ def request(message: dict[str, Any], path: Path | None = None) -> dict[str, Any]
             return None
 
 
+class _Stop(BaseException):
+    """A signal that reached the client before its command started: end here, run nothing."""
+
+    def __init__(self, signum: int):
+        super().__init__(signum)
+        self.signum = signum
+
+
+def ensure_std_fds() -> None:
+    """Open the null device on a closed stdin, stdout or stderr (``cmd >&-``): a socket opened
+    later would take its number, and a command would write its output into that socket."""
+    for fd in (0, 1, 2):
+        try:
+            os.fstat(fd)
+        except OSError:
+            null = os.open(os.devnull, os.O_RDWR)
+            if null != fd:
+                os.dup2(null, fd)
+                os.close(null)
+    for fd, name in ((0, "stdin"), (1, "stdout"), (2, "stderr")):
+        if getattr(sys, name) is None:  # Python leaves it None when the descriptor was closed at its start
+            setattr(sys, name, open(fd, "r" if fd == 0 else "w", closefd=False))  # noqa: SIM115
+
+
 def run_in_daemon(argv: list[str]) -> int | None:
     """Run ``disk-assembly ARGV`` in the daemon and return its exit status; None when no daemon
     serves it (none running, another code or environment, a command it does not run, or
-    ``DISK_ASSEMBLY_DAEMON=off``): the caller then runs it cold."""
+    ``DISK_ASSEMBLY_DAEMON=off``): the caller then runs it cold.
+
+    Signals do to the command what they would do to a cold one: Ctrl-C interrupts it (it keeps
+    its finished runs), SIGTERM and SIGHUP end it and its workers and then this client, Ctrl-Z
+    stops them with this client and ``fg`` or ``bg`` resumes them. Before the command has
+    started, any of them ends the client and nothing runs."""
     if os.environ.get("DISK_ASSEMBLY_DAEMON", "").lower() in OFF_VALUES or not argv or argv[0] not in SERVED:
         return None
     if sys.getprofile() is not None or sys.gettrace() is not None:  # a profiler wants this process
@@ -141,42 +177,80 @@ def run_in_daemon(argv: list[str]) -> int | None:
     sock = connect()
     if sock is None:
         return None
+    group: list[int] = []  # the command's process group, once it has started
 
-    interrupted: list[int] = []
-
-    def forward(signum: int, frame: Any) -> None:  # to the command, whose watcher raises it there
-        interrupted.append(signum)
+    def on_signal(signum: int, frame: Any) -> None:
+        if not group:
+            raise _Stop(signum)
+        if signum == signal.SIGINT:  # the command's watcher raises KeyboardInterrupt there
+            try:
+                sock.send(INTERRUPT)
+            except OSError:
+                pass
+            return
         try:
-            sock.send(INTERRUPT)
+            os.killpg(group[0], signum)
         except OSError:
             pass
+        signal.signal(signum, signal.SIG_DFL)
+        os.kill(os.getpid(), signum)
+
+    def on_stop(signum: int, frame: Any) -> None:
+        if group:
+            try:
+                os.killpg(group[0], signal.SIGSTOP)
+            except OSError:
+                pass
+        signal.signal(signal.SIGTSTP, signal.SIG_DFL)
+        os.kill(os.getpid(), signal.SIGTSTP)  # this client stops here, until fg or bg
+        signal.signal(signal.SIGTSTP, on_stop)
+        if group:
+            try:
+                os.killpg(group[0], signal.SIGCONT)
+            except OSError:
+                pass
 
     caught = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
-    before = {sig: signal.signal(sig, forward) for sig in caught}  # from the request on: no Ctrl-C is lost
+    before = {sig: signal.signal(sig, on_signal) for sig in caught}
+    before[signal.SIGTSTP] = signal.signal(signal.SIGTSTP, on_stop)
     umask = os.umask(0)
     os.umask(umask)
-    with sock:
-        try:
-            send(sock, {"run": argv, "cwd": os.getcwd(), "env": dict(os.environ), "umask": umask,
-                        "fingerprint": fingerprint()}, fds=[0, 1, 2])
-            sock.settimeout(None)
-            reply, _ = receive(sock)
-        except (OSError, ConnectionError, ValueError):
-            reply = {"refused": "no answer from the daemon"}
-        if "refused" in reply:
-            for sig, handler in before.items():
-                signal.signal(sig, handler)
-            if interrupted:  # Ctrl-C before the daemon answered: the user wants nothing run
-                return 130
-            if reply.get("say"):
-                print(f"disk-assembly: {reply['refused']}; running without the daemon", file=sys.stderr)
-            return None
-        while True:
+    try:
+        with sock:
             try:
+                send(sock, {"run": argv, "cwd": os.getcwd(), "env": dict(os.environ), "umask": umask,
+                            "fingerprint": fingerprint()}, fds=[0, 1, 2])
+                sock.settimeout(ANSWER_TIMEOUT_S)
                 reply, _ = receive(sock)
+                if "pid" in reply:
+                    group.append(int(reply["pid"]))
+                    sock.send(GO)  # the command starts only now: a client that gave up never has it run too
+                sock.settimeout(None)
+            except TimeoutError:
+                reply = {"refused": f"the daemon did not answer within {ANSWER_TIMEOUT_S:.0f} s (stopped or stuck? "
+                         "see `disk-assembly daemon status`)", "say": True}
             except (OSError, ConnectionError, ValueError):
-                print("disk-assembly: the daemon's command ended without an exit status (the daemon or the "
-                      "command was killed); see `disk-assembly daemon status`", file=sys.stderr)
-                return 1
-            if "exit" in reply:
-                return int(reply["exit"])
+                reply = {"refused": "no answer from the daemon"}
+            if "refused" in reply:
+                for sig, handler in before.items():
+                    signal.signal(sig, handler)
+                if reply.get("say"):
+                    print(f"disk-assembly: {reply['refused']}; running without the daemon", file=sys.stderr)
+                return None
+            while True:
+                try:
+                    reply, _ = receive(sock)
+                except (OSError, ConnectionError, ValueError):
+                    print("disk-assembly: the daemon's command ended without an exit status (it was killed); "
+                          "see `disk-assembly daemon status`", file=sys.stderr)
+                    return 1
+                if "exit" in reply:
+                    return int(reply["exit"])
+    except _Stop as stop:
+        for sig, handler in before.items():
+            signal.signal(sig, handler)
+        if stop.signum == signal.SIGINT:
+            return 130
+        signal.signal(stop.signum, signal.SIG_DFL)
+        os.kill(os.getpid(), stop.signum)
+        return 128 + stop.signum

@@ -8,8 +8,9 @@ import sys
 
 
 def main() -> None:  # pragma: no cover - the console script
-    from pipeline.daemon_link import run_in_daemon
+    from pipeline.daemon_link import ensure_std_fds, run_in_daemon
 
+    ensure_std_fds()
     code = run_in_daemon(sys.argv[1:])
     if code is not None:
         os._exit(code)

@@ -224,3 +224,121 @@ def test_files_get_the_commands_umask_not_the_daemons(tmp_path, daemon):
                        p.stat().st_mode & 0o777 for p in out.rglob("*")}  # a checkpoint is named by its process
     assert modes["warm"] == modes["cold"]
     assert all(not mode & 0o077 for mode in modes["warm"].values())
+
+
+def test_a_stuck_daemon_is_waited_for_ten_seconds_then_the_command_runs_cold_once(tmp_path):
+    env = _start()
+    try:
+        pid = int(ping(env)["pid"])
+        out = tmp_path / "s"
+        os.kill(pid, signal.SIGSTOP)
+        try:
+            t0 = time.time()
+            # files, not pipes: the stopped daemon holds the descriptors it was sent (they wait in its
+            # socket's queue) until it runs again, so a pipe would not see its end before then
+            with open(tmp_path / "out.txt", "w") as o, open(tmp_path / "err.txt", "w") as e:
+                rc = subprocess.run([sys.executable, "-m", "pipeline", "simulate", "--study", "smoke", "--run",
+                                     "a-00", "--no-record", "-q", "--out", str(out)], env=env, stdout=o, stderr=e,
+                                    timeout=300).returncode
+            waited = time.time() - t0
+        finally:
+            os.kill(pid, signal.SIGCONT)
+        stderr = (tmp_path / "err.txt").read_text()
+        assert rc == 0 and "did not answer within 10 s" in stderr, stderr
+        assert waited >= daemon_link.ANSWER_TIMEOUT_S
+        deadline = time.time() + 10  # the daemon takes the abandoned request now: its fork must not run it
+        while ping(env)["served"] == 0 and time.time() < deadline:
+            time.sleep(0.05)
+        time.sleep(1.0)
+        assert ping(env)["running"] == 0
+        assert checkpointed(out) == ["a-00"]
+    finally:
+        _stop(env)
+
+
+def _command_pid(env: dict[str, str], timeout: float = 30) -> int:
+    """The daemon's fork running the one command in flight (a child of the daemon)."""
+    daemon_pid = int(ping(env)["pid"])
+    deadline = time.time() + timeout
+    while time.time() < deadline:
+        for stat in Path("/proc").glob("[0-9]*/stat"):
+            try:
+                fields = stat.read_text().rsplit(")", 1)[1].split()
+            except OSError:
+                continue
+            if int(fields[1]) == daemon_pid:
+                return int(stat.parent.name)
+        time.sleep(0.05)
+    pytest.fail("no command process found")
+
+
+def _wait_no_command(env: dict[str, str]) -> None:
+    deadline = time.time() + 30
+    while ping(env)["running"] and time.time() < deadline:
+        time.sleep(0.05)
+    assert ping(env)["running"] == 0
+
+
+def test_a_killed_command_takes_its_workers_and_its_lock_with_it(tmp_path, daemon, reference):
+    out = tmp_path / "study"
+    proc = subprocess.Popen([sys.executable, "-m", "pipeline", *STUDY, "-j", "2", "--out", str(out)], env=daemon,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    _wait_for_checkpoints(out, 3, proc)
+    os.kill(_command_pid(daemon), signal.SIGKILL)
+    _, stderr = proc.communicate(timeout=30)  # the workers die with it: nothing holds the client's connection
+    assert proc.returncode == 1 and "ended without an exit status" in stderr, stderr
+    _wait_no_command(daemon)
+    r = cli(daemon, *STUDY, "--out", str(out))  # the lock is free, the study resumes
+    assert r.returncode == 0, r.stderr
+    assert read_all(out) == reference
+
+
+def test_sigterm_ends_the_command_and_ctrl_z_stops_it(tmp_path, daemon, reference):
+    out = tmp_path / "study"
+    args = [sys.executable, "-m", "pipeline", *STUDY, "-j", "1", "--out", str(out)]
+    proc = subprocess.Popen(args, env=daemon, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    _wait_for_checkpoints(out, 2, proc)
+    proc.send_signal(signal.SIGTSTP)
+    time.sleep(1.0)
+    stopped_at = len(checkpointed(out))
+    time.sleep(1.5)
+    assert len(checkpointed(out)) == stopped_at, "the command went on while its client was stopped"
+    proc.send_signal(signal.SIGCONT)
+    _wait_for_checkpoints(out, stopped_at + 2, proc)
+    proc.send_signal(signal.SIGTERM)
+    proc.wait(timeout=30)
+    assert proc.returncode == -signal.SIGTERM  # as a cold command dies of it
+    _wait_no_command(daemon)
+    assert cli(daemon, *STUDY, "--out", str(out)).returncode == 0
+    assert read_all(out) == reference
+
+
+def test_a_closed_stdout_is_not_the_daemons_socket(tmp_path, daemon):
+    for env in (daemon, {**daemon, "DISK_ASSEMBLY_DAEMON": "off"}):
+        r = subprocess.run(["bash", "-c", f"'{sys.executable}' -m pipeline studies >&-"], env=env,
+                           capture_output=True, text=True, timeout=120)
+        assert r.returncode == 0 and r.stderr == "", r.stderr
+
+
+def test_a_request_cut_short_leaves_no_descriptor_in_the_daemon(daemon):
+    read, write = os.pipe()
+    sock = daemon_link.connect(next(Path(daemon["DISK_ASSEMBLY_DAEMON_DIR"]).glob("*.sock")))
+    assert sock is not None
+    with sock:
+        socket_header = (1000).to_bytes(4, "big") + b'{"run": '  # promises 1000 bytes, sends 12
+        import socket as socket_module
+
+        socket_module.send_fds(sock, [socket_header], [write, write, write])
+        os.close(write)
+        time.sleep(2.0)  # the daemon gives up on the request after a second
+    os.set_blocking(read, False)
+    deadline = time.time() + 10
+    while time.time() < deadline:
+        try:
+            if os.read(read, 1) == b"":  # every write end closed: the daemon kept none
+                break
+        except BlockingIOError:
+            time.sleep(0.1)
+    else:
+        pytest.fail("the daemon still holds the request's descriptors")
+    os.close(read)

@@ -71,7 +71,9 @@ for command in (simulate.simulate, sweep.sweep, log.log, view.view, compare.comp
     app.command(help=reflow(command.__doc__), cls=_Command)(command)
 
 daemon_app = typer.Typer(cls=_Group, no_args_is_help=True, rich_markup_mode="rich", add_completion=False,
-                         help=reflow(daemon.__doc__))
+                         help="A warm process that later commands start from: `daemon start`, `daemon status`, "
+                         "`daemon stop`. With it, simulate, sweep, log, analyse, policies and studies start in a "
+                         "fraction of a second instead of one or two, with the same results.")
 for command in (daemon.start, daemon.stop, daemon.status):
     daemon_app.command(help=reflow(command.__doc__), cls=_Command)(command)
 app.add_typer(daemon_app, name="daemon")

@@ -21,7 +21,8 @@ from pipeline import daemon_link
 from pipeline.cli.common import err, out, user_errors
 from pipeline.errors import InputError
 
-START_TIMEOUT_S = 600.0  # a fresh checkout compiles numba's cache first: a minute or two
+START_TIMEOUT_S = 600.0
+SOCKET_PATH_MAX = 107  # bytes of a Unix socket's path on Linux  # a fresh checkout compiles numba's cache first: a minute or two
 
 
 def _private_dir(path: Path) -> None:
@@ -54,14 +55,20 @@ def start(
 ) -> None:
     """Start a warm daemon for this checkout: later commands fork from it instead of starting cold.
 
-    The daemon imports the package and loads the kernels once (about a second; a minute or two on a
-    fresh checkout, which compiles them), then runs each `simulate`, `sweep`, `log`, `analyse`,
-    `policies` or `studies` command of this checkout in a fork of itself, with the command's own
-    directory, environment and terminal. Results are the same as without it. A daemon started
-    before the code or an installed package changed refuses the next command, which then runs
-    without it, and stops. Set DISK_ASSEMBLY_DAEMON=off to bypass a running daemon.
+    The daemon imports the package and loads the kernels once (2-3 s; a minute or two on a fresh
+    checkout, which compiles them), then runs each `simulate`, `sweep`, `log`, `analyse`, `policies`
+    or `studies` command of this checkout in a fork of itself, with the command's own directory,
+    environment, umask and terminal; Ctrl-C, Ctrl-Z and kill reach it as they would a cold command.
+    Results are the same as without it. A daemon started before the code or an installed package
+    changed refuses the next command, which then runs without it, and stops; a command whose
+    import-time settings (NUMBA_*, PYTHON*, OMP_*, ...) differ from the daemon's runs without it.
+    Set DISK_ASSEMBLY_DAEMON=off to bypass a running daemon. Its socket and log are in
+    $XDG_RUNTIME_DIR/disk-assembly/ or /tmp/disk-assembly-$UID/ (DISK_ASSEMBLY_DAEMON_DIR moves them).
     """
     path = daemon_link.socket_path()
+    if len(os.fsencode(path.parent / f".{path.name}.{2**22}")) > SOCKET_PATH_MAX:
+        raise InputError(f"{path.parent}: too long a directory for the daemon's socket (at most {SOCKET_PATH_MAX} "
+                         "bytes in all); set DISK_ASSEMBLY_DAEMON_DIR to a shorter one")
     _private_dir(path.parent)
     with open(path.with_suffix(".start.lock"), "w") as lock:  # two starts at once: the second waits, then finds it
         fcntl.flock(lock, fcntl.LOCK_EX)
@@ -118,7 +125,8 @@ def stop() -> None:
 
 @user_errors
 def status() -> None:
-    """Whether a daemon serves this checkout: its process, age, commands run, and whether its code is current."""
+    """Whether a daemon serves this checkout: its process, age, commands run, and whether its code is
+    current. Exits 1 when none is running."""
     path = daemon_link.socket_path()
     info = daemon_link.request({"ping": True}, path)
     if info is None:

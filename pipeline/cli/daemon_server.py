@@ -5,8 +5,9 @@ in a session of its own. A command's client (:mod:`pipeline.daemon_link`) sends 
 working directory, environment and terminal; the daemon forks, and the fork becomes that command:
 it takes the client's stdin, stdout and stderr, directory and environment, runs the typer app
 as a cold command would, and sends the exit status back. Its local pool forks its workers from
-itself (already warm) rather than starting a fork server. The daemon itself stays single-threaded,
-so that every fork is a clean copy; it only accepts, checks and forks.
+itself (already warm) rather than starting a fork server. The daemon runs no Python thread and only
+accepts, checks and forks; its native threads (pyarrow's allocator, rerun's runtime) are idle when it
+forks, as in the fork server a cold command's workers come from.
 
 What a fork inherits is what a cold command would have built for itself (the same modules and
 kernels): a command's tables do not depend on whether a daemon ran it (``tests/test_daemon.py``).
@@ -65,8 +66,13 @@ def _text_stream(fd: int, write: bool) -> io.TextIOWrapper:
                             line_buffering=tty or fd == 2)
 
 
+class _ClientGone(Exception):
+    """The client went away (or was interrupted) before its command started: run nothing, say nothing."""
+
+
 def _become_command(conn: socket.socket, fds: list[int], msg: dict[str, Any]) -> int:
     """In the fork: take the client's terminal, directory and environment, and run its command."""
+    os.setpgid(0, 0)  # a group of its own with its workers: the client stops (Ctrl-Z) or ends them together
     for target, fd in zip((0, 1, 2), fds, strict=True):
         os.dup2(fd, target)
         os.close(fd)
@@ -85,7 +91,13 @@ def _become_command(conn: socket.socket, fds: list[int], msg: dict[str, Any]) ->
 
     executors.fork_workers_from_this_process()
     common.bind_consoles()
-    daemon_link.send(conn, {"pid": os.getpid()})
+    try:
+        daemon_link.send(conn, {"pid": os.getpid()})
+        conn.settimeout(None)
+        if conn.recv(1) != daemon_link.GO:  # the client gave up waiting, or was interrupted
+            raise _ClientGone
+    except OSError:
+        raise _ClientGone from None
 
     def watch() -> None:  # the client's Ctrl-C, or the client gone: stop as a cold command would
         while True:
@@ -99,12 +111,14 @@ def _become_command(conn: socket.socket, fds: list[int], msg: dict[str, Any]) ->
 
     threading.Thread(target=watch, name="daemon-client", daemon=True).start()
     sys.argv = ["disk-assembly", *msg["run"]]
+    code: int | str | None = 1
     try:
         app(args=msg["run"], prog_name="disk-assembly")
-        code: int | str | None = 0
+        code = 0
     except SystemExit as exc:
         code = exc.code
-    atexit._run_exitfuncs()
+    finally:
+        atexit._run_exitfuncs()
     if isinstance(code, str):
         print(code, file=sys.stderr)
         code = 1
@@ -116,10 +130,12 @@ def _child(conn: socket.socket, fds: list[int], msg: dict[str, Any], listener: s
     code = 1
     try:
         code = _become_command(conn, fds, msg)
+    except _ClientGone:
+        os._exit(0)
     except KeyboardInterrupt:
         code = 130
     except BaseException:  # noqa: BLE001 - reported on the client's stderr, as a cold command's would be
-        traceback.print_exc()
+        sys.excepthook(*sys.exc_info())  # typer's formatted traceback, when it installed its hook
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the client closing after the status must not interrupt this
     for stream in (sys.stdout, sys.stderr):
         try:
@@ -148,10 +164,10 @@ def _refusal(msg: dict[str, Any], fingerprint: str, env: dict[str, str]) -> tupl
 
 def serve(path: Path, idle_s: float) -> None:
     """Accept commands on ``path`` until ``stop``, SIGTERM, or ``idle_s`` without one running or starting."""
+    fingerprint = daemon_link.fingerprint()  # before the imports: an edit made while they run is seen
     warm()
     gc.collect()
     gc.freeze()  # a fork's collections skip the daemon's objects: no pauses over them, no pages copied
-    fingerprint = daemon_link.fingerprint()
     env = daemon_link.import_time_env(os.environ)
     listener = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
     tmp = path.with_name(f".{path.name}.{os.getpid()}")
@@ -197,7 +213,7 @@ def serve(path: Path, idle_s: float) -> None:
                                                              struct.calcsize("3i")))[1]
                     if uid != os.getuid():
                         continue
-                    conn.settimeout(5.0)
+                    conn.settimeout(1.0)  # a client sends its request at once; one that stalls is dropped
                     msg, fds = daemon_link.receive(conn, max_fds=3)
                     conn.settimeout(None)
                     if "ping" in msg:

@@ -54,8 +54,24 @@ def _ignore_sigint() -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
-def _start_worker(initializer: Callable[[], None] | None) -> None:
+def _die_with(parent: int) -> None:
+    """Make this worker die with ``parent``. A worker forked from a daemon's command holds that
+    command's descriptors (the study directory's writer lock, its client's connection): left
+    alive by a killed command, it kept the directory locked and the client waiting."""
+    import ctypes
+
+    try:
+        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG (Linux)
+    except (OSError, AttributeError):  # pragma: no cover - not Linux
+        return
+    if os.getppid() != parent:  # the command died before the line above
+        os._exit(1)
+
+
+def _start_worker(initializer: Callable[[], None] | None, parent: int | None = None) -> None:
     _ignore_sigint()
+    if parent is not None:
+        _die_with(parent)
     if initializer is not None:
         initializer()
 
@@ -148,7 +164,7 @@ class LocalExecutor:
         todo = deque(items)
         self.start()
         pool = ProcessPoolExecutor(max_workers=self.jobs, mp_context=self._ctx, initializer=_start_worker,
-                                   initargs=(self.initializer,))
+                                   initargs=(self.initializer, os.getpid() if _FORK_WORKERS else None))
         sizer = BatchSizer(self.target_s)
         pending: dict[Future, list[Any]] = {}
 
