@@ -296,7 +296,9 @@ def test_a_killed_command_takes_its_workers_and_its_lock_with_it(tmp_path, daemo
 def test_sigterm_ends_the_command_and_ctrl_z_stops_it(tmp_path, daemon, reference):
     out = tmp_path / "study"
     args = [sys.executable, "-m", "pipeline", *STUDY, "-j", "1", "--out", str(out)]
-    proc = subprocess.Popen(args, env=daemon, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    # a process group of its own under this one: in an orphaned group (a session leader's, as under
+    # CI or setsid) the kernel discards the stop of SIGTSTP, for a cold command as much as for this client
+    proc = subprocess.Popen(args, env=daemon, stdout=subprocess.PIPE, stderr=subprocess.PIPE, process_group=0)
     _wait_for_checkpoints(out, 2, proc)
     proc.send_signal(signal.SIGTSTP)
     time.sleep(1.0)
