@@ -7,6 +7,7 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import pytest
 
@@ -140,3 +141,46 @@ def test_a_damaged_per_run_file_is_made_again_not_reused(tmp_path, warm):
     assert rrd_framing.is_whole(rec)
     assert (out / "recordings" / "f-00.rrd").stat().st_mtime_ns != kept  # f-00 ran again for its states
     assert read_all(out) == before  # the states tables and the study's tables, bit for bit
+
+
+def _descendants(pid: int) -> set[int]:
+    children: dict[int, list[int]] = {}
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        children.setdefault(int(fields[1]), []).append(int(stat.parent.name))
+    found, todo = set(), [pid]
+    while todo:
+        for child in children.get(todo.pop(), []):
+            found.add(child)
+            todo.append(child)
+    return found
+
+
+def _alive(pid: int) -> bool:
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+@pytest.mark.skipif(not Path("/proc").is_dir() or not hasattr(os, "pidfd_open"), reason="Linux only")
+def test_a_killed_command_takes_its_pool_with_it(tmp_path):
+    """The pool's workers are the fork server's children, not the command's: once they outlived a
+    SIGKILLed command for ever (each blocked writing a batch to the result pipe nobody read), and
+    kept the fork server and the resource tracker alive with them."""
+    out = tmp_path / "study"
+    cmd = [sys.executable, *ARGS[:-3], "--jobs", "2", "-q", "--out", str(out)]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    wait_for_checkpoints(out, 3, proc)
+    pool = _descendants(proc.pid)
+    assert len(pool) >= 4, pool  # the resource tracker, the fork server and two workers
+    proc.kill()
+    proc.wait(timeout=30)
+    deadline = time.time() + 30
+    while {p for p in pool if _alive(p)} and time.time() < deadline:
+        time.sleep(0.05)
+    assert not {p for p in pool if _alive(p)}
+    finish(out)  # and the study resumes

@@ -55,17 +55,41 @@ def _ignore_sigint() -> None:
 
 
 def _die_with(parent: int) -> None:
-    """Make this worker die with ``parent``. A worker forked from a daemon's command holds that
-    command's descriptors (the study directory's writer lock, its client's connection): left
-    alive by a killed command, it kept the directory locked and the client waiting."""
-    import ctypes
+    """Make this worker die with ``parent``, the command that started its pool.
 
-    try:
-        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG (Linux)
-    except (OSError, AttributeError):  # pragma: no cover - not Linux
+    A worker left alive by a killed command is not harmless. One forked from a daemon's
+    command holds that command's descriptors (the study directory's writer lock, its client's
+    connection): it kept the directory locked and the client waiting. One forked from the fork
+    server holds both ends of the pool's result pipe, so it blocks for ever writing a batch
+    nobody reads, and keeps the fork server alive with it (the server waits for its last
+    child). The first kind is the command's child and gets the kernel's parent-death signal;
+    the second is the fork server's, and a thread waits on the command's pidfd instead."""
+    if os.getppid() == parent:
+        import ctypes
+
+        try:
+            ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG (Linux)
+        except (OSError, AttributeError):  # pragma: no cover - not Linux
+            return
+        if os.getppid() != parent:  # the command died before the line above
+            os._exit(1)
         return
-    if os.getppid() != parent:  # the command died before the line above
+    try:
+        fd = os.pidfd_open(parent)  # Linux 5.3 on; the command is alive: it is starting this pool
+    except ProcessLookupError:  # it died already
         os._exit(1)
+    except (OSError, AttributeError):  # pragma: no cover - no pidfds: a worker may outlive a killed command
+        return
+    import threading
+
+    threading.Thread(target=_exit_when_readable, args=(fd,), name="die-with-command", daemon=True).start()
+
+
+def _exit_when_readable(fd: int) -> None:
+    import select
+
+    select.select([fd], [], [])  # a pidfd becomes readable when its process exits
+    os._exit(1)
 
 
 def _start_worker(initializer: Callable[[], None] | None, parent: int | None = None) -> None:
@@ -164,7 +188,7 @@ class LocalExecutor:
         todo = deque(items)
         self.start()
         pool = ProcessPoolExecutor(max_workers=self.jobs, mp_context=self._ctx, initializer=_start_worker,
-                                   initargs=(self.initializer, os.getpid() if _FORK_WORKERS else None))
+                                   initargs=(self.initializer, os.getpid()))
         sizer = BatchSizer(self.target_s)
         pending: dict[Future, list[Any]] = {}
 
