@@ -62,10 +62,22 @@ def test_a_smaller_or_changed_study_is_still_refused(tmp_path, warm):
     d = tmp_path / "study"
     assert invoke(*SIM, "--goal", "a", "--out", str(d)).exit_code == 0
     before = (d / "study.json").read_bytes(), (d / "runs.parquet").read_bytes()
-    for args in (["--goal", "a", "--starts", "2"],  # fewer runs: the tables would lose some
-                 ["--set", "k3=32"],  # every run, with other parameters
-                 ["--goal", "f"]):  # no run in common
+    for args, why in ((["--goal", "a", "--starts", "2"], "its run a-02 is not in this study"),  # fewer runs
+                      (["--set", "k3=32"], "its run a-00 differs in this study: k3=32.0 (was "),  # other parameters
+                      (["--goal", "f"], "its run a-00 is not in this study")):  # no run in common
         r = invoke(*SIM, *args, "--out", str(d))
         assert r.exit_code == 2 and "does not hold all of its runs unchanged" in r.output, r.output
+        assert why in " ".join(r.output.split()), r.output
     assert ((d / "study.json").read_bytes(), (d / "runs.parquet").read_bytes()) == before
     assert len(checkpointed(d)) == 3
+
+
+def test_a_sweep_whose_points_move_is_refused_with_the_reason(tmp_path, warm):
+    d = tmp_path / "sweep"
+    base = ["sweep", "--study", "smoke", "-q", "-j", "1", "--starts", "1", "--out", str(d)]
+    assert invoke(*base, "--grid", "k3=16,24").exit_code == 0
+    r = invoke(*base, "--grid", "k3=8,16,24")  # a value before the old ones: every point's index moves
+    said = " ".join(r.output.split())
+    assert r.exit_code == 2 and "its run p0-a-00 differs in this study: point k3=8 (was k3=16)" in said, said
+    assert "run ids number its grid points" in said
+    assert len(checkpointed(d)) == 4  # 2 goals x 1 start x 2 points, none lost

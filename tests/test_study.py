@@ -77,7 +77,7 @@ def test_a_different_study_is_not_mixed_in(tmp_path, warm):
 
     st = load_study("smoke").select(max_starts=1)
     run_study(st, Outputs(tmp_path / "a"))
-    with pytest.raises(InputError, match="different study, selection of its runs"):
+    with pytest.raises(InputError, match="another study, or of another selection of its runs"):
         run_study(load_study("smoke", {"k3": 30.0}).select(max_starts=1), Outputs(tmp_path / "a"))
     out = run_study(load_study("smoke", {"k3": 30.0}).select(max_starts=1), Outputs(tmp_path / "a"), fresh=True)
     assert out.computed == 2

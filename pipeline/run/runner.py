@@ -170,15 +170,34 @@ def _effective_runs(resolved: dict[str, Any]) -> dict[str, str]:
     return {r["run_id"]: json.dumps({**r, "params": r["params"] or base}, sort_keys=True) for r in resolved["runs"]}
 
 
-def _grows(old: dict[str, Any], resolved: dict[str, Any], study: Study) -> bool:
-    """Whether ``study`` holds every run of the study ``old`` (a study.json) unchanged, under the
-    same code: a larger selection of the same study, more starts, or a sweep with more points."""
+def _why_not_grown(old: dict[str, Any], resolved: dict[str, Any], study: Study) -> str | None:
+    """None if ``study`` holds every run of the study ``old`` (a study.json) unchanged, under the
+    same code: a larger selection of the same study, more starts, or a sweep with more points.
+    Otherwise the first reason why not, for the refusal's message."""
     from pipeline.model.study import code_fingerprint
 
-    if old.get("code") != code_fingerprint() or old.get("name") != study.name or "runs" not in old:
-        return False
+    if "runs" not in old or old.get("code") != code_fingerprint():
+        return "its runs were simulated by other code (the engine, model or planner changed since)"
+    if old.get("name") != study.name:
+        return f"it holds the study {old.get('name')!r}, and this is {study.name!r}"
     theirs = _effective_runs(json.loads(json.dumps(resolved)))  # the same JSON types as the file's
-    return all(theirs.get(run_id) == blob for run_id, blob in _effective_runs(old).items())
+    for run_id, blob in _effective_runs(old).items():
+        if theirs.get(run_id) == blob:
+            continue
+        if run_id not in theirs:
+            return f"its run {run_id} is not in this study (a study directory grows, it never shrinks)"
+        was, now = json.loads(blob), json.loads(theirs[run_id])
+        moved = sorted(k for k in was.keys() | now.keys() if k != "params" and was.get(k) != now.get(k))
+        keys = [f"{k} {now.get(k)} (was {was.get(k)})" if k in ("point", "seed") else k for k in moved]
+        p_was, p_now = was["params"], now["params"]
+        keys += sorted(f"{k}={p_now.get(k)!r} (was {p_was.get(k)!r})"
+                       for k in p_was.keys() | p_now.keys() if p_was.get(k) != p_now.get(k))
+        why = f"its run {run_id} differs in this study: {', '.join(keys[:3])}"
+        if "point" in moved:  # a sweep whose points moved
+            why += ("; a sweep's run ids number its grid points (p<k>-...), so a sweep keeps its runs only when "
+                    "new values come after the old ones, in the first --grid key, with as many digits in k")
+        return why
+    return None
 
 
 def prepare_directory(study: Study, out: Outputs, fresh: bool, fp: str | None = None) -> frozenset[str]:
@@ -212,12 +231,12 @@ def prepare_directory(study: Study, out: Outputs, fresh: bool, fp: str | None = 
             raise InputError(f"{meta}: corrupt; use --fresh to start this study directory anew") from None
         if old.get("fingerprint") != fp:
             resolved = resolved or study.resolved()
-            if not _grows(old, resolved, study):
+            why = _why_not_grown(old, resolved, study)
+            if why is not None:
                 raise InputError(
-                    f"{d}: holds results of a different study, selection of its runs (--run, --goal, --starts), "
-                    f"parameters or engine version (fingerprint {old.get('fingerprint')} != {fp}), and this study "
-                    "does not hold all of its runs unchanged; use --out DIR for a new directory, or --fresh to "
-                    "delete them all and start anew"
+                    f"{d}: holds the results of another study, or of another selection of its runs or parameters "
+                    f"(fingerprint {old.get('fingerprint')} != {fp}), and this study does not hold all of its runs "
+                    f"unchanged: {why}. Use --out DIR for a new directory, or --fresh to delete them all and start anew"
                 )
             earlier, rewrite = frozenset([old["fingerprint"], *old.get("includes", [])]), True
         else:  # this study, again: with what it took over then
