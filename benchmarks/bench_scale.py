@@ -229,6 +229,8 @@ def main() -> None:
                       f"- {ROUNDS} rounds, each the local pool then both clusters (in turn first; a cluster stopped "
                       "while it is not the one running). Against the local pool round by round: "
                       + "; ".join(f"{name} {', '.join(f'{r:.2f}' for r in rounds[name])}" for name in rounds) + ".",
+                      "- Where Dask's extra time goes, both executors warm and the runs timed inside them: "
+                      "`dask_runs.md` (`bench_dask_runs.py`).",
                       "- Efficiency round by round: cold " + ", ".join(f"{e:.2f}" for e in effs["cold"])
                       + f" (median {statistics.median(effs['cold']):.2f}); from the daemon "
                       + ", ".join(f"{e:.2f}" for e in effs["daemon"]) + f" (median {statistics.median(effs['daemon']):.2f}).",
