@@ -30,7 +30,7 @@ SERVED = frozenset({"simulate", "sweep", "log", "analyse", "policies", "studies"
 OFF_VALUES = frozenset({"0", "off", "no", "false"})
 # environment variables read at import time by the libraries a daemon has already imported:
 # a command whose values differ runs cold rather than under the daemon's
-IMPORT_TIME_ENV = ("NUMBA_", "PYTHON", "OMP_", "OPENBLAS_", "MKL_", "RERUN", "ARROW_", "PANDAS_")
+IMPORT_TIME_ENV = ("NUMBA_", "PYTHON", "OMP_", "OPENBLAS_", "MKL_", "RERUN", "ARROW_", "PANDAS_", "DASK_")
 _HEADER = struct.Struct("!I")
 INTERRUPT = b"I"  # client -> command: Ctrl-C (or SIGTERM, SIGHUP) reached the client
 GO = b"G"  # client -> command: start (the client has the command's pid and waits for its status)

@@ -86,6 +86,16 @@ def test_a_command_the_daemon_runs_gives_the_cold_tables(tmp_path, daemon, refer
     assert len(list((tmp_path / "warm" / "recordings").glob("*.rrd"))) == N_RUNS
 
 
+def test_a_dask_command_the_daemon_runs_gives_the_cold_tables(tmp_path, daemon, reference):
+    """The daemon has imported distributed (the dask extra) too; its command starts a local cluster."""
+    pytest.importorskip("distributed")
+    before = ping(daemon)["served"]
+    r = cli(daemon, *STUDY, "--executor", "dask", "-j", "2", "--out", str(tmp_path / "dask"))
+    assert r.returncode == 0, r.stderr
+    assert ping(daemon)["served"] == before + 1
+    assert read_all(tmp_path / "dask") == reference
+
+
 def test_its_output_and_exit_status_reach_the_client(tmp_path, daemon):
     before = ping(daemon)["served"]
     r = cli(daemon, "studies")
@@ -146,12 +156,14 @@ def test_a_second_writer_through_the_daemon_is_refused_by_the_lock(tmp_path, dae
     assert first.wait(timeout=300) == 0
 
 
-def test_a_command_with_other_import_time_settings_runs_cold(tmp_path, daemon):
+@pytest.mark.parametrize("setting", ["NUMBA_OPT=2", "DASK_DISTRIBUTED__SCHEDULER__ALLOWED_FAILURES=7"])
+def test_a_command_with_other_import_time_settings_runs_cold(tmp_path, daemon, setting):
     before = ping(daemon)["served"]
-    env = {**daemon, "NUMBA_OPT": "2"}
+    name, value = setting.split("=")
+    env = {**daemon, name: value}
     r = cli(env, "simulate", "--study", "smoke", "--run", "a-00", "-q", "--out", str(tmp_path / "s"))
     assert r.returncode == 0, r.stderr
-    assert "NUMBA_OPT" in r.stderr and "running without the daemon" in r.stderr
+    assert name in r.stderr and "running without the daemon" in r.stderr
     assert ping(daemon)["served"] == before
     r = cli({**daemon, "DISK_ASSEMBLY_DAEMON": "off"}, "studies")
     assert r.returncode == 0 and r.stderr == "" and ping(daemon)["served"] == before

@@ -53,6 +53,10 @@ def warm() -> None:
     import pipeline.studies  # noqa: F401
     from pipeline.run.runner import warm_up
 
+    try:  # the dask extra: a Dask client's imports, 0.7-0.8 s of every `--executor dask` command
+        import distributed  # noqa: F401
+    except ImportError:
+        pass
     group = typer.main.get_command(pipeline.cli.app)
     for name, args in (("simulate", ["--study", "paper"]), ("sweep", ["--study", "paper", "--grid", "k3=16"])):
         group.commands[name].make_context(name, args, resilient_parsing=True)  # type: ignore[attr-defined]
@@ -81,6 +85,10 @@ def _become_command(conn: socket.socket, fds: list[int], msg: dict[str, Any]) ->
     os.umask(int(msg.get("umask", 0o022)))
     os.environ.clear()
     os.environ.update(msg["env"])
+    if "dask.config" in sys.modules:  # read the Dask config files again, as a cold command would now
+        import dask.config
+
+        dask.config.refresh()
     for sig in (signal.SIGTERM, signal.SIGHUP, signal.SIGCHLD):
         signal.signal(sig, signal.SIG_DFL)
     signal.signal(signal.SIGINT, signal.default_int_handler)
