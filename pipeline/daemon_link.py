@@ -219,12 +219,14 @@ def run_in_daemon(argv: list[str]) -> int | None:
         with sock:
             try:
                 send(sock, {"run": argv, "cwd": os.getcwd(), "env": dict(os.environ), "umask": umask,
-                            "fingerprint": fingerprint()}, fds=[0, 1, 2])
+                            "fingerprint": fingerprint()})
                 sock.settimeout(ANSWER_TIMEOUT_S)
                 reply, _ = receive(sock)
                 if "pid" in reply:
                     group.append(int(reply["pid"]))
-                    sock.send(GO)  # the command starts only now: a client that gave up never has it run too
+                    # the command starts only now, with this terminal: a client that gave up never has it
+                    # run too, and a daemon that never answered never held its descriptors
+                    socket.send_fds(sock, [GO], [0, 1, 2])
                 sock.settimeout(None)
             except TimeoutError:
                 reply = {"refused": f"the daemon did not answer within {ANSWER_TIMEOUT_S:.0f} s (stopped or stuck? "

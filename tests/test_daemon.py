@@ -246,16 +246,15 @@ def test_a_stuck_daemon_is_waited_for_ten_seconds_then_the_command_runs_cold_onc
         os.kill(pid, signal.SIGSTOP)
         try:
             t0 = time.time()
-            # files, not pipes: the stopped daemon holds the descriptors it was sent (they wait in its
-            # socket's queue) until it runs again, so a pipe would not see its end before then
-            with open(tmp_path / "out.txt", "w") as o, open(tmp_path / "err.txt", "w") as e:
-                rc = subprocess.run([sys.executable, "-m", "pipeline", "simulate", "--study", "smoke", "--run",
-                                     "a-00", "--no-record", "-q", "--out", str(out)], env=env, stdout=o, stderr=e,
-                                    timeout=300).returncode
+            # pipes, read to their end (as `cmd | less` would): the stopped daemon was never sent the
+            # client's descriptors (they go with the GO to a fork that answered), so it holds none of them
+            done = subprocess.run([sys.executable, "-m", "pipeline", "simulate", "--study", "smoke", "--run",
+                                   "a-00", "--no-record", "-q", "--out", str(out)], env=env, capture_output=True,
+                                  text=True, timeout=120)
             waited = time.time() - t0
         finally:
             os.kill(pid, signal.SIGCONT)
-        stderr = (tmp_path / "err.txt").read_text()
+        rc, stderr = done.returncode, done.stderr
         assert rc == 0 and "did not answer within 10 s" in stderr, stderr
         assert waited >= daemon_link.ANSWER_TIMEOUT_S
         deadline = time.time() + 10  # the daemon takes the abandoned request now: its fork must not run it

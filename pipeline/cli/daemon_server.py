@@ -74,13 +74,13 @@ class _ClientGone(Exception):
     """The client went away (or was interrupted) before its command started: run nothing, say nothing."""
 
 
-def _become_command(conn: socket.socket, fds: list[int], msg: dict[str, Any]) -> int:
-    """In the fork: take the client's terminal, directory and environment, and run its command."""
+def _become_command(conn: socket.socket, msg: dict[str, Any]) -> int:
+    """In the fork: take the client's terminal, directory and environment, and run its command.
+
+    The client's stdin, stdout and stderr come with its GO, once this fork has answered: a
+    daemon that is stopped or stuck never holds them (a pipe's reader, ``cmd | less``, would
+    wait for their end while the client has long run the command cold)."""
     os.setpgid(0, 0)  # a group of its own with its workers: the client stops (Ctrl-Z) or ends them together
-    for target, fd in zip((0, 1, 2), fds, strict=True):
-        os.dup2(fd, target)
-        os.close(fd)
-    sys.stdin, sys.stdout, sys.stderr = _text_stream(0, False), _text_stream(1, True), _text_stream(2, True)
     os.chdir(msg["cwd"])
     os.umask(int(msg.get("umask", 0o022)))
     os.environ.clear()
@@ -98,14 +98,21 @@ def _become_command(conn: socket.socket, fds: list[int], msg: dict[str, Any]) ->
     from pipeline.run import executors
 
     executors.fork_workers_from_this_process()
-    common.bind_consoles()
     try:
         daemon_link.send(conn, {"pid": os.getpid()})
         conn.settimeout(None)
-        if conn.recv(1) != daemon_link.GO:  # the client gave up waiting, or was interrupted
-            raise _ClientGone
+        go, fds, _, _ = socket.recv_fds(conn, 1, 3)
     except OSError:
         raise _ClientGone from None
+    if go != daemon_link.GO or len(fds) != 3:  # the client gave up waiting, or was interrupted
+        for fd in fds:
+            os.close(fd)
+        raise _ClientGone
+    for target, fd in zip((0, 1, 2), fds, strict=True):
+        os.dup2(fd, target)
+        os.close(fd)
+    sys.stdin, sys.stdout, sys.stderr = _text_stream(0, False), _text_stream(1, True), _text_stream(2, True)
+    common.bind_consoles()
 
     def watch() -> None:  # the client's Ctrl-C, or the client gone: stop as a cold command would
         while True:
@@ -133,11 +140,11 @@ def _become_command(conn: socket.socket, fds: list[int], msg: dict[str, Any]) ->
     return int(code or 0)
 
 
-def _child(conn: socket.socket, fds: list[int], msg: dict[str, Any], listener: socket.socket) -> None:
+def _child(conn: socket.socket, msg: dict[str, Any], listener: socket.socket) -> None:
     listener.close()
     code = 1
     try:
-        code = _become_command(conn, fds, msg)
+        code = _become_command(conn, msg)
     except _ClientGone:
         os._exit(0)
     except KeyboardInterrupt:
@@ -231,7 +238,7 @@ def serve(path: Path, idle_s: float) -> None:
                     elif "stop" in msg:
                         daemon_link.send(conn, {"stopping": os.getpid(), "running": len(children)})
                         stop = True
-                    elif "run" in msg and len(fds) == 3:
+                    elif "run" in msg:
                         why = _refusal(msg, fingerprint, env)
                         if why is not None:
                             daemon_link.send(conn, {"refused": why[0], "say": True})
@@ -242,7 +249,7 @@ def serve(path: Path, idle_s: float) -> None:
                         pid = os.fork()
                         if pid == 0:
                             try:
-                                _child(conn, fds, msg, listener)
+                                _child(conn, msg, listener)
                             finally:
                                 os._exit(1)  # never back into this loop: the fork is a command, not a daemon
                         children.add(pid)
