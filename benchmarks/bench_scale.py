@@ -16,7 +16,8 @@ idle cores). Every figure is a whole `disk-assembly` process, as a user runs it:
    cluster: wall, runs/s, the client's peak memory; killed after about 40 % and resumed (runs
    kept, none run twice); its tables compared with the same sweep on the local pool.
 5. The same sweep through a warm daemon started beforehand (``disk-assembly daemon start``), in the
-   same rounds: the local pool with the command's start paid once, as the running clusters pay theirs.
+   same rounds: the local pool with the command's start paid once, as the running clusters pay theirs;
+   and the tuned cluster's sweep with its client forked from the daemon too.
 6. For comparison, the one figure that is not a whole command: the 600-run sweep repeated in one
    Python process whose pool is warm (``bench_warm_session.py``), the efficiency without the
    command's fixed cost.
@@ -160,6 +161,7 @@ def main() -> None:
             local: list[tuple[float, float]] = []
             warm: list[tuple[float, float]] = []
             dask: dict[str, list[float]] = {name: [] for name in clusters}
+            dask_daemon: list[float] = []
             for k in range(ROUNDS):
                 out = tmp / f"local{k}"
                 w = wall([*SWEEP_600, "--out", str(out)])
@@ -171,6 +173,9 @@ def main() -> None:
                     freeze(members[name], False)
                     dask[name].append(wall([*SWEEP_600, "--out", str(tmp / f"dask-{name}{k}"), "--executor", "dask",
                                             "--scheduler", clusters[name][0]]))
+                    if name == "tuned":  # and its client forked from the daemon, as the local pool's above
+                        dask_daemon.append(wall([*SWEEP_600, "--out", str(tmp / f"dask-daemon{k}"), "--executor",
+                                                 "dask", "--scheduler", clusters[name][0]], env=daemon))
                     freeze(members[name], True)
             lw, lc = min(local)
             eff = lc / (lw * cores)
@@ -187,6 +192,9 @@ def main() -> None:
                 print(f"600-run sweep, dask ({name}): {best[name]:.2f} s wall ({best[name] / lw:.2f} x local; median "
                       f"of the rounds {statistics.median(rounds[name]):.2f}; round by round "
                       f"{', '.join(f'{r:.2f}' for r in rounds[name])})")
+            warm_rounds = [dk / lk for (lk, _), dk in zip(warm, dask_daemon)]
+            print(f"600-run sweep, dask (tuned), client from the daemon: {min(dask_daemon):.2f} s wall; against the "
+                  f"local pool from the daemon, median of the rounds {statistics.median(warm_rounds):.2f}")
             one = min(wall(["simulate", "--study", "paper", "--run", "a-00", "--no-states", "--no-record", "-q",
                             "--out", str(tmp / f"one{k}")]) for k in range(3))
             print(f"a one-run study: {one:.2f} s (the fixed cost of a command)")
@@ -225,10 +233,15 @@ def main() -> None:
                       f"{ww:.2f} s | {wc:.2f} s | {weff:.2f} | {ww / lw:.2f} | "
                       f"{statistics.median(w / lw_ for (w, _), (lw_, _) in zip(warm, local)):.2f} |",
                       *(f"| Dask, running cluster (2 workers x 1 thread), {DESCRIBE[name]} | {best[name]:.2f} s | | | "
-                        f"{best[name] / lw:.2f} | {statistics.median(rounds[name]):.2f} |" for name in best), "",
+                        f"{best[name] / lw:.2f} | {statistics.median(rounds[name]):.2f} |" for name in best),
+                      f"| Dask, running cluster, {DESCRIBE['tuned']}, the client forked from the daemon | "
+                      f"{min(dask_daemon):.2f} s | | | {min(dask_daemon) / lw:.2f} | "
+                      f"{statistics.median(d / lk for d, (lk, _) in zip(dask_daemon, local)):.2f} |", "",
                       f"- {ROUNDS} rounds, each the local pool then both clusters (in turn first; a cluster stopped "
                       "while it is not the one running). Against the local pool round by round: "
                       + "; ".join(f"{name} {', '.join(f'{r:.2f}' for r in rounds[name])}" for name in rounds) + ".",
+                      "- Both from the daemon, Dask (tuned) against the local pool round by round: "
+                      + ", ".join(f"{r:.2f}" for r in warm_rounds) + f" (median {statistics.median(warm_rounds):.2f}).",
                       "- Where Dask's extra time goes, both executors warm and the runs timed inside them: "
                       "`dask_runs.md` (`bench_dask_runs.py`).",
                       "- Efficiency round by round: cold " + ", ".join(f"{e:.2f}" for e in effs["cold"])
@@ -422,6 +435,12 @@ def main() -> None:
               "from the daemon (0.85, median 0.85, rounds 0.84-0.88); Dask with the settings 1.19x (median 1.21), "
               "with the defaults 1.22x (median 1.24); a one-run study 1.30 s cold and 0.29 s from the daemon, the "
               "2400-run sweep's efficiency 0.86, a warm session's 0.88.",
+              "- 2026-12-21 21:01 (`--skip-big`, the daemon's code after its review, 793e6d0; a review helper "
+              "sharing the cores, runs about 20 ms): `--help` 0.224 s, the 600-run sweep 8.47 s on the local pool "
+              "(efficiency 0.74, median of the rounds 0.74) and 7.76 s from the daemon (0.85, median 0.86, rounds "
+              "0.83-0.86); Dask with the settings 1.11x (median 1.09), with the defaults 1.47x (median 1.28); a "
+              "one-run study 1.72 s cold and 0.36 s from the daemon, the 2400-run sweep's efficiency 0.86, a warm "
+              "session's 0.88.",
               ""]
     (HERE / "scale.md").write_text("\n".join(lines) + "\n")
     print(f"written {HERE / 'scale.md'}")
