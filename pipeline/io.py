@@ -142,3 +142,14 @@ def read_table(path: Path) -> pd.DataFrame:
     except (OSError, pa.ArrowException, ValueError) as exc:
         raise InputError(f"{path}: not a readable Parquet table ({str(exc).splitlines()[0]}); if a study wrote "
                          "it, delete it and run the `simulate` or `sweep` that did again, which remakes it") from None
+
+
+def no_tables(directory: Path) -> InputError:
+    """Why ``directory`` has no study tables to read, and what to run: a study still running or
+    cut short has its checkpoints but no runs.parquet yet, and is finished by its own command."""
+    if not directory.is_dir():
+        return InputError(f"{directory}: no such study directory (run `disk-assembly simulate` or `sweep` first)")
+    if (directory / ".checkpoints").is_dir() or (directory / "study.json").exists():
+        return InputError(f"{directory}: its study has not finished (no runs.parquet yet); run the `simulate` or "
+                          "`sweep` command that started it again to finish it")
+    return InputError(f"{directory}: not a study directory (no runs.parquet; run `disk-assembly simulate` first)")

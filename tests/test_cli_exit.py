@@ -46,4 +46,30 @@ def test_a_path_the_file_system_refuses_is_one_line_not_a_traceback(tmp_path):
         lines = r.stderr.strip().splitlines()
         assert r.returncode == 2 and len(lines) == 1 and lines[0].startswith("error:"), (args, r.stderr)
         assert "Traceback" not in r.stderr
+    assert "--out names a directory" in cli("simulate", "--study", "smoke", "--run", "a-00", "--out", str(afile)).stderr
     assert afile.read_text() == "mine"
+
+
+def test_options_the_executor_would_ignore_are_refused(tmp_path):
+    out = str(tmp_path / "x")
+    for args, said in ((["sweep", "--file", "sweeps/k-grid.yaml", "--starts", "1"], "--file and --starts"),
+                       (["sweep", "--file", "sweeps/k-grid.yaml", "--set", "k2=8", "--study", "smoke"],
+                        "--file and --study, --set"),
+                       (["simulate", "--shared-dir"], "--shared-dir: only with --executor dask --scheduler"),
+                       (["simulate", "-e", "dask", "--scheduler", "tcp://127.0.0.1:1", "-j", "2"], "--jobs: not with"),
+                       (["simulate", "--batch", "3"], "--batch: only with --executor dask")):
+        r = cli(*args, "--out", out)
+        assert r.returncode == 2 and r.stderr.startswith(f"error: {said}"), (args, r.stderr)
+    assert not (tmp_path / "x").exists()
+
+
+def test_with_a_shared_dir_the_workers_get_an_absolute_out(tmp_path):
+    from pathlib import Path
+
+    from pipeline.cli.common import output_directory
+
+    rel = Path("runs/x")
+    assert output_directory(rel, "dask", "tcp://h:8786", True) == Path.cwd() / "runs/x"
+    assert output_directory(rel, "dask", "tcp://h:8786", False) == rel  # the client writes: as given
+    assert output_directory(rel, "dask", None, False) == rel
+    assert output_directory(rel, "local", None, False) == rel

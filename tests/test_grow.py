@@ -81,3 +81,22 @@ def test_a_sweep_whose_points_move_is_refused_with_the_reason(tmp_path, warm):
     assert r.exit_code == 2 and "its run p0-a-00 differs in this study: point k3=8 (was k3=16)" in said, said
     assert "run ids number its grid points" in said
     assert len(checkpointed(d)) == 4  # 2 goals x 1 start x 2 points, none lost
+
+
+def test_a_sweep_whose_ids_gain_a_digit_is_refused_with_the_reason(tmp_path, warm):
+    d = tmp_path / "sweep"
+    base = ["sweep", "--study", "smoke", "-q", "-j", "1", "--starts", "1", "--out", str(d)]
+    assert invoke(*base, "--grid", "k3=" + ",".join(str(v) for v in range(16, 26))).exit_code == 0  # p0..p9
+    r = invoke(*base, "--grid", "k3=" + ",".join(str(v) for v in range(16, 27)))  # p00..p10
+    said = " ".join(r.output.split())
+    assert r.exit_code == 2 and "its run p0-a-00 is not in this study; a sweep's run ids" in said, said
+    assert "with as many digits in k" in said and "never shrinks" not in said
+
+
+def test_an_unfinished_study_directory_says_so(tmp_path):
+    d = tmp_path / "cut"
+    (d / ".checkpoints").mkdir(parents=True)
+    for args in (["analyse", str(d)], ["log", str(d)]):
+        r = invoke(*args)
+        said = " ".join(r.output.split())
+        assert r.exit_code == 2 and "its study has not finished" in said, said

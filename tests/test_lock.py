@@ -62,6 +62,11 @@ def test_log_is_refused_while_a_writer_holds_the_directory(tmp_path):
         log = subprocess.run([sys.executable, "-m", "pipeline", "log", str(d), "-q"], capture_output=True,
                              text=True, timeout=120)
         assert log.returncode == 2 and f"process {holder.pid}" in log.stderr
+        assert "--out" not in log.stderr  # log has none to give
+        (d / "runs.parquet").unlink()  # a first simulate still writing: its tables are not there yet
+        log = subprocess.run([sys.executable, "-m", "pipeline", "log", str(d), "-q"], capture_output=True,
+                             text=True, timeout=120)
+        assert log.returncode == 2 and f"process {holder.pid} is writing" in log.stderr, log.stderr
     finally:
         holder.kill()
         holder.wait()

@@ -12,6 +12,7 @@ from pathlib import Path
 
 import pandas as pd
 
+from pipeline import io
 from pipeline.errors import InputError
 from pipeline.io import read_table
 from pipeline.trajectory import trace_columns
@@ -83,7 +84,7 @@ def read_study(directory: Path | str) -> StudyTables:
     if not d.is_dir():
         raise InputError(f"{d}: not a directory (expected a study directory such as runs/paper)")
     if not (d / "runs.parquet").exists():
-        raise InputError(f"{d}: not a study directory (no runs.parquet; run `disk-assembly simulate` first)")
+        raise io.no_tables(d)
     runs = _require(read_table(d / "runs.parquet"), RUNS_COLUMNS, d / "runs.parquet")
     if runs.empty:
         raise InputError(f"{d / 'runs.parquet'}: holds no runs")

@@ -6,6 +6,7 @@ import errno
 import functools
 import sys
 from collections.abc import Callable, Sequence
+from pathlib import Path
 from typing import Annotated, Any, TypeVar
 
 import typer
@@ -114,7 +115,7 @@ def make_executor(kind: str, scheduler: str | None, jobs: int | None, runs: Sequ
     from pipeline.run import executors
 
     if batch is not None and kind != "dask":
-        raise InputError("--batch: only with --executor dask (the local pool streams run by run)")
+        raise InputError("--batch: only with --executor dask (the local pool sizes its own small batches)")
     initializer = None
     if kind == "dask":
         from pipeline.run.runner import warm_up, warm_up_runs
@@ -169,6 +170,23 @@ def _preload(record: bool) -> list[str]:
     return ["pipeline.run.warm_start", *(["pipeline.sinks.recording"] if record else [])]
 
 
+def check_executor_options(executor: str, scheduler: str | None, jobs: int | None, shared_dir: bool) -> None:
+    """Refuse options that the chosen executor would ignore, before anything starts."""
+    if shared_dir and (executor != "dask" or scheduler is None):
+        raise InputError("--shared-dir: only with --executor dask --scheduler ADDRESS (the local pool's and a local "
+                         "cluster's workers write to --out themselves)")
+    if jobs is not None and executor == "dask" and scheduler is not None:
+        raise InputError("--jobs: not with --scheduler (the cluster's workers run the study: start as many as you "
+                         "want there)")
+
+
 def workers_share_output(executor: str, scheduler: str | None, shared_dir: bool) -> bool:
     """Whether the workers can write under --out themselves (anything but a remote Dask cluster)."""
     return executor != "dask" or scheduler is None or shared_dir
+
+
+def output_directory(target: Path, executor: str, scheduler: str | None, shared_dir: bool) -> Path:
+    """--out as the workers must see it: with --shared-dir they write there themselves, from
+    their own working directories, so a relative path is made absolute (the shared file system
+    is at the same path on every host)."""
+    return target.absolute() if shared_dir and executor == "dask" and scheduler is not None else target

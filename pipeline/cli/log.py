@@ -37,10 +37,13 @@ def log(
     from pipeline.run.lock import writer_lock
     from pipeline.sinks import logstage
 
-    tasks = logstage.plan_log(study_dir, run_ids)
-    if not tasks:
-        raise InputError(f"{study_dir / 'runs.parquet'}: no runs to record")
-    with writer_lock(study_dir, "log"):
+    if not study_dir.is_dir():
+        logstage.plan_log(study_dir, run_ids)  # says what is missing (the lock would make the directory)
+        raise InputError(f"{study_dir}: no such study directory")
+    with writer_lock(study_dir, has_out=False):  # first: a study still being simulated has no tables yet
+        tasks = logstage.plan_log(study_dir, run_ids)
+        if not tasks:
+            raise InputError(f"{study_dir / 'runs.parquet'}: no runs to record")
         failed, bad_input = _build(tasks, study_dir, jobs, quiet)
     for line in failed:
         err.print(f"[red]{escape(line)}[/]", highlight=False)

@@ -17,10 +17,12 @@ from pipeline.cli.common import (
     SchedulerOpt,
     SetOpt,
     SharedDirOpt,
+    check_executor_options,
     err,
     make_executor,
     mean_std,
     out,
+    output_directory,
     overrides,
     start_local_pool,
     user_errors,
@@ -83,6 +85,7 @@ def simulate(
     if spawn + serve_web + (connect is not None) > 1:
         raise InputError("--spawn, --connect and --serve-web: choose one")
     streamed = spawn or serve_web or connect is not None
+    check_executor_options(executor, scheduler, jobs, shared_dir)
     start_local_pool(executor, jobs, record or streamed)
     from pipeline.model.study import load_study, problem_study
 
@@ -93,7 +96,7 @@ def simulate(
     st = st.select(run_ids=run_ids, goals=goals, max_starts=starts)
     if not st.runs:
         raise InputError("no runs selected")
-    target = out_dir or Path("runs") / st.name
+    target = output_directory(out_dir or Path("runs") / st.name, executor, scheduler, shared_dir)
     ex = make_executor(executor, scheduler, jobs, st.runs, retries, batch, record=record or streamed)
 
     from pipeline.cli.progress import run_with_progress

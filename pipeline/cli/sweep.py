@@ -16,9 +16,11 @@ from pipeline.cli.common import (
     RetriesOpt,
     SchedulerOpt,
     SharedDirOpt,
+    check_executor_options,
     err,
     make_executor,
     out,
+    output_directory,
     overrides,
     start_local_pool,
     user_errors,
@@ -29,9 +31,9 @@ from pipeline.errors import InputError
 
 @user_errors
 def sweep(
-    study: Annotated[str, typer.Option("--study", "-s", help="Built-in study name or a study file.")] = "paper",
+    study: Annotated[str | None, typer.Option("--study", "-s", help="Built-in study name or a study file \\[default: paper].", show_default=False)] = None,
     grid: Annotated[list[str] | None, typer.Option("--grid", help="KEY=V1,V2,... (repeatable; the sweep is the product).")] = None,
-    sweep_file: Annotated[Path | None, typer.Option("--file", "-f", help="A sweep file (study, grid, seeds, set) instead of --study/--grid.")] = None,
+    sweep_file: Annotated[Path | None, typer.Option("--file", "-f", help="A sweep file (study, grid, seeds, set) instead of --study, --grid, --starts and --set.")] = None,
     seeds: Annotated[int | None, typer.Option("--seeds", "--starts", min=1, help="Starting configurations per goal: the first N of the study's (the same as simulate's --starts), or more, drawn from the same seed \\[default: the study's].")] = None,
     sets: Annotated[list[str] | None, typer.Option("--set", help="Fixed override for every point, KEY=VALUE (repeatable).")] = None,
     out_dir: Annotated[Path | None, typer.Option("--out", "-o", help="Output directory \\[default: runs/<study>-sweep].")] = None,
@@ -53,8 +55,13 @@ def sweep(
     The states tables and recordings are off by default (sweeps are large); use --states and
     --record to keep them, e.g. to replay a policy and the planner side by side.
     """
-    if sweep_file is not None and grid:
-        raise InputError("--file and --grid: give one or the other")
+    if sweep_file is not None:
+        given = [name for name, value in (("--grid", grid), ("--study", study), ("--starts", seeds), ("--set", sets))
+                 if value]
+        if given:
+            raise InputError(f"--file and {', '.join(given)}: the sweep file gives the study, grid, seeds and set; "
+                             "edit the file, or leave --file out")
+    check_executor_options(executor, scheduler, jobs, shared_dir)
     start_local_pool(executor, jobs, record)
     from pipeline.model.sweep import load_sweep, parse_grid_option, sweep_study
 
@@ -67,8 +74,8 @@ def sweep(
             if key in parsed:
                 raise InputError(f"--grid {key}: given twice")
             parsed[key] = values
-        st = sweep_study(study, parsed, seeds, overrides(sets))
-    target = out_dir or Path("runs") / st.name
+        st = sweep_study(study or "paper", parsed, seeds, overrides(sets))
+    target = output_directory(out_dir or Path("runs") / st.name, executor, scheduler, shared_dir)
     ex = make_executor(executor, scheduler, jobs, st.runs, retries, batch, record=record)
 
     from pipeline.cli.progress import run_with_progress

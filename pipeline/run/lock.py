@@ -33,8 +33,11 @@ def _holder(path: Path) -> str:
 
 
 @contextlib.contextmanager
-def writer_lock(directory: Path, what: str = "simulate") -> Iterator[None]:
-    """Hold the directory's writer lock for the block, or raise DirectoryBusy at once."""
+def writer_lock(directory: Path, has_out: bool = True) -> Iterator[None]:
+    """Hold the directory's writer lock for the block, or raise DirectoryBusy at once. ``has_out``:
+    the command can be given another directory (simulate, sweep; not log)."""
+    if directory.exists() and not directory.is_dir():
+        raise InputError(f"{directory}: not a directory (--out names a directory: a new one, or a study's)")
     directory.mkdir(parents=True, exist_ok=True)
     path = directory / LOCK_NAME
     fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o666)
@@ -43,7 +46,7 @@ def writer_lock(directory: Path, what: str = "simulate") -> Iterator[None]:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
             raise DirectoryBusy(f"{directory}: {_holder(path)} is writing to this directory; wait for it to "
-                                f"finish, or give `{what}` another --out") from None
+                                f"finish{', or give this command another --out' if has_out else ''}") from None
         os.ftruncate(fd, 0)
         os.write(fd, f"{os.getpid()}\n".encode())
         yield

@@ -181,11 +181,17 @@ def _why_not_grown(old: dict[str, Any], resolved: dict[str, Any], study: Study) 
     if old.get("name") != study.name:
         return f"it holds the study {old.get('name')!r}, and this is {study.name!r}"
     theirs = _effective_runs(json.loads(json.dumps(resolved)))  # the same JSON types as the file's
-    for run_id, blob in _effective_runs(old).items():
+    ours = _effective_runs(old)
+    ids = "" if "sweep" not in study.spec else (
+        "; a sweep's run ids number its grid points (p<k>-...), so a sweep keeps its runs only when new values "
+        "come after the old ones, in the first --grid key, with as many digits in k")
+    for run_id, blob in ours.items():
         if theirs.get(run_id) == blob:
             continue
         if run_id not in theirs:
-            return f"its run {run_id} is not in this study (a study directory grows, it never shrinks)"
+            if len(theirs) < len(ours):
+                return f"its run {run_id} is not in this study (a study directory grows, it never shrinks)"
+            return f"its run {run_id} is not in this study{ids}"
         was, now = json.loads(blob), json.loads(theirs[run_id])
         moved = sorted(k for k in was.keys() | now.keys() if k != "params" and was.get(k) != now.get(k))
         keys = [f"{k} {now.get(k)} (was {was.get(k)})" if k in ("point", "seed") else k for k in moved]
@@ -193,10 +199,7 @@ def _why_not_grown(old: dict[str, Any], resolved: dict[str, Any], study: Study) 
         keys += sorted(f"{k}={p_now.get(k)!r} (was {p_was.get(k)!r})"
                        for k in p_was.keys() | p_now.keys() if p_was.get(k) != p_now.get(k))
         why = f"its run {run_id} differs in this study: {', '.join(keys[:3])}"
-        if "point" in moved:  # a sweep whose points moved
-            why += ("; a sweep's run ids number its grid points (p<k>-...), so a sweep keeps its runs only when "
-                    "new values come after the old ones, in the first --grid key, with as many digits in k")
-        return why
+        return why + (ids if "point" in moved else "")  # a sweep whose points moved
     return None
 
 

@@ -58,8 +58,8 @@ def plan_log(study_dir: Path, run_ids: list[str] | None = None, out_dir: Path | 
     Everything a run's recording needs is read here except its states table, which is read
     by the worker that builds the recording (``require_states=False``: a missing one is no error).
     """
-    if not study_dir.is_dir():
-        raise InputError(f"{study_dir}: no such study directory (run `disk-assembly simulate` first)")
+    if not (study_dir / "runs.parquet").exists():
+        raise io.no_tables(study_dir)
     runs = _read(study_dir / "runs.parquet", "runs.parquet")
     bodies = _read(study_dir / "bodies.parquet", "bodies.parquet")
     events_path = study_dir / "events.parquet"

@@ -318,7 +318,7 @@ def dataset_name(study_dir: Path) -> str:
 def check_study_recordings(study_dir: Path) -> list[Path]:
     """A study's recordings, all matching its tables (else one line naming how to rebuild them)."""
     if not (study_dir / "runs.parquet").exists():
-        raise InputError(f"{study_dir}: not a study directory (no runs.parquet; run `disk-assembly simulate` first)")
+        raise io.no_tables(study_dir)
     from pipeline.sinks.logstage import stale_recordings
 
     paths = sorted((study_dir / "recordings").glob("*.rrd"))
@@ -393,7 +393,7 @@ def resolve_study_recordings(study_dir: Path, run_ids: list[str] | None = None,
     """The recordings of a study chosen by run ids and/or goals (all of them if neither), each
     checked readable and matching the study's tables."""
     if not (study_dir / "runs.parquet").exists():
-        raise InputError(f"{study_dir}: no such study directory (no runs.parquet)")
+        raise io.no_tables(study_dir)
     runs = io.read_table(study_dir / "runs.parquet")
     ids = runs["run_id"].astype(str).tolist()
     if not ids:
