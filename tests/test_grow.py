@@ -100,3 +100,16 @@ def test_an_unfinished_study_directory_says_so(tmp_path):
         r = invoke(*args)
         said = " ".join(r.output.split())
         assert r.exit_code == 2 and "its study has not finished" in said, said
+
+
+def test_more_starts_than_the_study_has_are_drawn_from_its_seed(tmp_path, warm):
+    d, fresh = tmp_path / "grown", tmp_path / "fresh"
+    assert invoke(*SIM, "--goal", "a", "--out", str(d)).exit_code == 0  # the smoke study's 3 starts
+    r = invoke(*SIM, "--goal", "a", "--starts", "5", "--out", str(d))  # 2 more, the 3 kept
+    assert r.exit_code == 0, r.output
+    assert len(checkpointed(d)) == 5
+    assert invoke(*SIM, "--goal", "a", "--starts", "5", "--out", str(fresh)).exit_code == 0
+    assert read_all(d) == read_all(fresh)
+    r = invoke("simulate", "--study", "hard", "--starts", "99", "--out", str(tmp_path / "hard"))
+    said = " ".join(r.output.split())
+    assert r.exit_code == 2 and "no random starts to draw more of" in said, said
