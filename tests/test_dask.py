@@ -292,3 +292,21 @@ def test_an_address_without_a_dask_scheduler_is_one_line_not_a_hang(tmp_path):
         with pytest.raises(InputError, match=r"no Dask scheduler answered within 6 s"):
             _connect(Client, address, timeout_s=1)
         assert time.monotonic() - t0 < 30
+
+
+def test_ctrl_c_at_the_terminal_of_a_local_cluster_prints_one_message(tmp_path):
+    """The local cluster's workers are in the command's process group; a Ctrl-C reached each of
+    them, and each printed its tracebacks (about 65 lines) before the command's one line."""
+    out = tmp_path / "dask"
+    args = ["sweep", "--study", "paper", "--grid", "k3=16,20,24,28,32,36,40,44", "-q", "--executor", "dask"]
+    proc = subprocess.Popen([sys.executable, "-m", "pipeline", *args, "--out", str(out)], stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True)  # a terminal's job
+    t0 = time.time()
+    while len(checkpointed(out)) < 3 and proc.poll() is None and time.time() - t0 < 180:
+        time.sleep(0.01)
+    os.killpg(proc.pid, signal.SIGINT)  # what Ctrl-C does: the whole group
+    _, stderr = proc.communicate(timeout=120)
+    assert proc.returncode == 130, stderr
+    assert len(checkpointed(out)) < 1200, "the sweep finished before the Ctrl-C"
+    assert "Traceback" not in stderr and "WARNING" not in stderr, stderr
+    assert stderr.strip().startswith("interrupted: finished runs are kept in"), stderr

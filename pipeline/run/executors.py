@@ -383,6 +383,10 @@ class DaskExecutor:
             return
         client, cluster = self._connected or self._client()
         self._connected = None  # closed below: a second run connects anew
+        if cluster is not None:  # ours, in this command's process group (see dask_warm_up)
+            from pipeline.run.dask_warm_up import LeaveInterruptsToTheClient
+
+            client.register_plugin(LeaveInterruptsToTheClient())
         if self.initializer is not None:  # every worker, before its first task (see dask_warm_up)
             from pipeline.run.dask_warm_up import WarmUp
 
@@ -453,6 +457,14 @@ class DaskExecutor:
                 if len(done) > published and time.monotonic() - last_publish > self.report_every_s:
                     done_var.set(sorted(done))  # for batches the scheduler re-runs after a worker died
                     published, last_publish = len(done), time.monotonic()
+        except BaseException as exc:
+            if cluster is not None and not isinstance(exc, Exception):  # Ctrl-C, or the caller stopped
+                import logging
+
+                # the local cluster's scheduler runs in this process: closed under running batches, it
+                # logs tracebacks of the requests it drops; the command says it was interrupted
+                logging.getLogger("distributed").setLevel(logging.CRITICAL)
+            raise
         finally:
             with contextlib.suppress(Exception):
                 done_var.delete()
