@@ -153,6 +153,7 @@ def test_a_second_writer_through_the_daemon_is_refused_by_the_lock(tmp_path, dae
     _wait_for_checkpoints(out, 1, first)
     second = cli(daemon, *STUDY, "--out", str(out))
     assert second.returncode == 2 and "is writing to this directory" in second.stderr, second.stderr
+    assert f"process {first.pid} (through the daemon's" in " ".join(second.stderr.split())  # the one the user started
     assert first.wait(timeout=300) == 0
 
 

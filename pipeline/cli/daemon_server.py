@@ -95,9 +95,11 @@ def _become_command(conn: socket.socket, msg: dict[str, Any]) -> int:
     atexit._clear()  # the daemon's exit handlers (rerun's, multiprocessing's) are not this command's
 
     from pipeline.cli import app, common
-    from pipeline.run import executors
+    from pipeline.run import executors, lock
 
     executors.fork_workers_from_this_process()
+    lock.CLIENT_PID = struct.unpack("3i", conn.getsockopt(socket.SOL_SOCKET, socket.SO_PEERCRED,
+                                                          struct.calcsize("3i")))[0]
     try:
         daemon_link.send(conn, {"pid": os.getpid()})
         conn.settimeout(None)

@@ -24,12 +24,20 @@ class DirectoryBusy(InputError):
     """Another process is writing to the directory."""
 
 
+# set in a command the warm daemon runs: the pid of the client the user started, for the message
+CLIENT_PID: int | None = None
+
+
 def _holder(path: Path) -> str:
     try:
-        pid = path.read_text(encoding="utf-8").strip()
+        words = path.read_text(encoding="utf-8").split()
     except OSError:
-        pid = ""
-    return f"process {pid}" if pid.isdigit() else "another process"
+        words = []
+    if not words or not words[0].isdigit():
+        return "another process"
+    if len(words) == 2 and words[1].isdigit():
+        return f"process {words[1]} (through the daemon's process {words[0]})"
+    return f"process {words[0]}"
 
 
 @contextlib.contextmanager
@@ -48,7 +56,7 @@ def writer_lock(directory: Path, has_out: bool = True) -> Iterator[None]:
             raise DirectoryBusy(f"{directory}: {_holder(path)} is writing to this directory; wait for it to "
                                 f"finish{', or give this command another --out' if has_out else ''}") from None
         os.ftruncate(fd, 0)
-        os.write(fd, f"{os.getpid()}\n".encode())
+        os.write(fd, f"{os.getpid()}{f' {CLIENT_PID}' if CLIENT_PID else ''}\n".encode())
         yield
     finally:
         os.close(fd)  # releases the lock; the file stays (removing it would race a waiting writer)
