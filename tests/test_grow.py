@@ -102,14 +102,12 @@ def test_an_unfinished_study_directory_says_so(tmp_path):
         assert r.exit_code == 2 and "its study has not finished" in said, said
 
 
-def test_more_starts_than_the_study_has_are_drawn_from_its_seed(tmp_path, warm):
-    d, fresh = tmp_path / "grown", tmp_path / "fresh"
-    assert invoke(*SIM, "--goal", "a", "--out", str(d)).exit_code == 0  # the smoke study's 3 starts
-    r = invoke(*SIM, "--goal", "a", "--starts", "5", "--out", str(d))  # 2 more, the 3 kept
-    assert r.exit_code == 0, r.output
-    assert len(checkpointed(d)) == 5
-    assert invoke(*SIM, "--goal", "a", "--starts", "5", "--out", str(fresh)).exit_code == 0
-    assert read_all(d) == read_all(fresh)
-    r = invoke("simulate", "--study", "hard", "--starts", "99", "--out", str(tmp_path / "hard"))
+def test_more_starts_than_the_study_has_take_them_all_and_say_so(tmp_path, warm):
+    """`simulate --starts N` selects (the DVC pipeline's --starts 25 runs any study); beyond the
+    study's starts it said nothing, as if it had run N."""
+    d = tmp_path / "s"
+    r = invoke(*SIM, "--goal", "a", "--starts", "5", "--out", str(d))
     said = " ".join(r.output.split())
-    assert r.exit_code == 2 and "no random starts to draw more of" in said, said
+    assert r.exit_code == 0 and "study smoke has 3 starting configurations a goal; --starts 5 takes all" in said, said
+    assert "sweep --starts 5" in said
+    assert len(checkpointed(d)) == 3

@@ -34,18 +34,15 @@ if TYPE_CHECKING:
     from pipeline.model.study import Study
 
 
-def _with_starts(st: Study, starts: int | None, changes: dict[str, Any]) -> Study:
-    """``st`` with at least ``starts`` starting configurations a goal: more random ones drawn from
-    its seed when it has fewer (the first ones unchanged, as `sweep --starts` draws them)."""
+def _note_starts(st: Study, starts: int | None) -> None:
+    """Say so when --starts asks for more starting configurations than the study has: it takes
+    them all (the DVC pipeline's --starts 25 on any study relies on that), and `sweep --starts`
+    is the command that draws more."""
     have = 1 + max((r.config for r in st.runs), default=-1)
-    if starts is None or starts <= have:
-        return st
-    if "starts" not in st.spec:
-        raise InputError(f"--starts {starts}: study {st.name} has {have} starting configurations a goal, and no "
-                         "random starts to draw more of")
-    from pipeline.model.study import study_from_mapping
-
-    return study_from_mapping({**st.spec, "starts": {**st.spec["starts"], "count": starts}}, changes)
+    if starts is not None and starts > have:
+        more = f" (`sweep --starts {starts}` draws more from its seed)" if "starts" in st.spec else ""
+        err.print(f"note: study {st.name} has {have} starting configurations a goal; --starts {starts} takes all "
+                  f"of them{more}", highlight=False)
 
 
 @user_errors
@@ -57,7 +54,7 @@ def simulate(
     jobs: JobsOpt = None,
     goals: Annotated[list[str] | None, typer.Option("--goal", "-g", help="Only these goals (repeatable).")] = None,
     run_ids: Annotated[list[str] | None, typer.Option("--run", help="Only these runs, e.g. --run a-07 (repeatable).")] = None,
-    starts: Annotated[int | None, typer.Option("--starts", min=1, help="The first N starting configurations a goal (more than the study has: drawn from its seed, as `sweep --starts` does).")] = None,
+    starts: Annotated[int | None, typer.Option("--starts", min=1, help="Only the first N starting configurations a goal (`sweep --starts` can draw more than the study has).")] = None,
     fresh: FreshOpt = False,
     states: Annotated[bool, typer.Option("--states/--no-states", help="Write the per-step states tables.")] = True,
     record: Annotated[bool, typer.Option(
@@ -110,7 +107,8 @@ def simulate(
     if policy is not None:
         changes = {"policy": policy, **changes}
     st = problem_study(problem, changes) if problem else load_study(study, changes)
-    st = _with_starts(st, starts, changes).select(run_ids=run_ids, goals=goals, max_starts=starts)
+    _note_starts(st, starts)
+    st = st.select(run_ids=run_ids, goals=goals, max_starts=starts)
     if not st.runs:
         raise InputError("no runs selected")
     target = output_directory(out_dir or Path("runs") / st.name, executor, scheduler, shared_dir)
