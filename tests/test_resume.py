@@ -49,16 +49,16 @@ def reference(tmp_path_factory, ):
     return read_all(out)
 
 
-@pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGINT])
+@pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGINT, signal.SIGTERM])
 def test_interrupted_study_resumes_to_the_same_tables(tmp_path, reference, sig):
     out = tmp_path / "study"
     proc = start(out)
     wait_for_checkpoints(out, 3, proc)
     proc.send_signal(sig)
     proc.wait(timeout=60)
-    if sig == signal.SIGINT:
-        assert proc.returncode == 130
-        assert "resume" in proc.stderr.read().decode()
+    if sig != signal.SIGKILL:  # caught: the command unwinds, says so, and exits 128 + the signal
+        assert proc.returncode == 128 + sig
+        assert "finished runs are kept" in proc.stderr.read().decode()
     done = len(checkpointed(out))
     assert done < N_RUNS, "the study finished before the signal: nothing was interrupted"
     assert not (out / "runs.parquet").exists()  # the combined tables come only at the end
@@ -74,21 +74,35 @@ def test_interrupted_study_resumes_to_the_same_tables(tmp_path, reference, sig):
 
 def test_a_ctrl_c_swallowed_mid_run_still_stops_the_study():
     """A KeyboardInterrupt can be dropped where it lands (a destructor, a callback); the signal
-    is remembered and raised again after the run in flight."""
-    import os
+    is remembered and raised again after the run in flight, and the handlers are put back."""
+    from pipeline.cli.stopping import stoppable
 
-    from pipeline.cli.progress import _sticky_interrupt
-
-    with _sticky_interrupt() as check:
-        check()  # nothing yet
-        try:
-            os.kill(os.getpid(), signal.SIGINT)
-            time.sleep(1)  # the handler runs here
-        except KeyboardInterrupt:
-            pass  # dropped, as in a destructor
-        with pytest.raises(KeyboardInterrupt):
-            check()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        with stoppable() as stop:
+            stop.check()  # nothing yet
+            try:
+                os.kill(os.getpid(), sig)
+                time.sleep(1)  # the handler runs here
+            except KeyboardInterrupt:
+                pass  # dropped, as in a destructor
+            with pytest.raises(KeyboardInterrupt):
+                stop.check()
+        assert stop.exit_code == 128 + sig
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL
+
+
+def test_a_signal_the_process_ignores_stays_ignored():
+    """Started under ``nohup`` (SIGHUP ignored), a command must not start dying of a hang-up."""
+    from pipeline.cli.stopping import stoppable
+
+    before = signal.signal(signal.SIGHUP, signal.SIG_IGN)
+    try:
+        with stoppable():
+            assert signal.getsignal(signal.SIGHUP) is signal.SIG_IGN
+            assert signal.getsignal(signal.SIGTERM) is not signal.SIG_DFL
+    finally:
+        signal.signal(signal.SIGHUP, before)
 
 
 def test_a_study_leaves_what_it_did_not_write_alone(tmp_path, warm):
@@ -184,3 +198,34 @@ def test_a_killed_command_takes_its_pool_with_it(tmp_path):
         time.sleep(0.05)
     assert not {p for p in pool if _alive(p)}
     finish(out)  # and the study resumes
+
+
+@pytest.mark.skipif(not Path("/proc").is_dir() or not hasattr(os, "pidfd_open"), reason="Linux only")
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGHUP])
+def test_a_job_ended_by_its_scheduler_or_terminal_cleans_up(tmp_path, reference, sig):
+    """SLURM or PBS end a job with SIGTERM to all its processes, a closed terminal sends SIGHUP
+    to its process group. Both killed the command on the spot: multiprocessing's temporary
+    directory was left behind, with a warning about leaked semaphores (or a dead resource
+    tracker). Now the command unwinds as from Ctrl-C, leaves nothing, and the study resumes."""
+    out, scratch = tmp_path / "study", tmp_path / "tmp"
+    scratch.mkdir()
+    cmd = [sys.executable, *ARGS[:-3], "--jobs", "2", "-q", "--out", str(out)]
+    env = {**os.environ, "TMPDIR": str(scratch), "PYTHONUNBUFFERED": "1"}
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                            start_new_session=True)
+    wait_for_checkpoints(out, 3, proc)
+    pool = _descendants(proc.pid)
+    os.killpg(proc.pid, sig)
+    stderr = proc.stderr.read().decode()  # to its end: the resource tracker holds it too
+    proc.wait(timeout=60)
+    assert proc.returncode == 128 + sig, stderr
+    assert "finished runs are kept" in stderr and "resume" in stderr, stderr
+    assert "leak" not in stderr and "Traceback" not in stderr, stderr
+    assert not list(scratch.iterdir())
+    deadline = time.time() + 30  # a worker killed by the signal may still be exiting
+    while {p for p in pool if _alive(p)} and time.time() < deadline:
+        time.sleep(0.05)
+    assert not {p for p in pool if _alive(p)}
+    assert len(checkpointed(out)) < N_RUNS, "the study finished before the signal: nothing was interrupted"
+    finish(out)
+    assert read_all(out) == reference

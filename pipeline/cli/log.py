@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated
 
@@ -63,6 +64,7 @@ def _build(tasks: list[LogTask], study_dir: Path, jobs: int | None, quiet: bool)
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
     from pipeline import io
+    from pipeline.cli.stopping import stoppable
     from pipeline.run.executors import InlineExecutor, LocalExecutor
     from pipeline.sinks import logstage
 
@@ -70,7 +72,7 @@ def _build(tasks: list[LogTask], study_dir: Path, jobs: int | None, quiet: bool)
     executor = InlineExecutor() if len(tasks) == 1 or jobs == 1 else LocalExecutor(jobs)
     bad_input: list[str] = []
     failed: list[str] = []
-    with Progress(
+    with stoppable() as stop, Progress(
         TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
         console=err, transient=True, disable=quiet or not err.is_terminal,
     ) as progress:
@@ -82,9 +84,11 @@ def _build(tasks: list[LogTask], study_dir: Path, jobs: int | None, quiet: bool)
                 elif exc is not None:
                     failed.append(f"run {task.run_id} failed: {type(exc).__name__}: {exc}")
                 progress.update(bar, advance=1)
+                stop.check()
         except KeyboardInterrupt:
             progress.stop()
-            err.print("interrupted: the recordings written so far are whole; run the same command again",
-                      highlight=False)
-            raise typer.Exit(130) from None
+            with contextlib.suppress(OSError):  # after a SIGHUP the terminal may be gone
+                err.print(f"{stop.what}: the recordings written so far are whole; run the same command again",
+                          highlight=False)
+            raise typer.Exit(stop.exit_code) from None
     return failed, bad_input

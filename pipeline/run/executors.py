@@ -92,6 +92,25 @@ def _exit_when_readable(fd: int) -> None:
     os._exit(1)
 
 
+@contextlib.contextmanager
+def _hangup_blocked() -> Iterator[None]:
+    """Start the fork server (and multiprocessing's resource tracker) with SIGHUP blocked.
+
+    A closed terminal hangs up the whole process group. The command unwinds from it as from
+    Ctrl-C (:mod:`pipeline.cli.stopping`), but the tracker, which ignores only SIGINT and
+    SIGTERM, died of it and was started again with a warning that resources might leak. The
+    mask is inherited through exec and fork, so the workers too finish their batch, as on
+    Ctrl-C, and die with the command if it is killed (``_die_with``)."""
+    if not hasattr(signal, "pthread_sigmask"):  # pragma: no cover - not POSIX
+        yield
+        return
+    signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGHUP})
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGHUP})
+
+
 def _start_worker(initializer: Callable[[], None] | None, parent: int | None = None) -> None:
     _ignore_sigint()
     if parent is not None:
@@ -177,7 +196,8 @@ class LocalExecutor:
 
                 self._ctx = mp.get_context("forkserver")
                 self._ctx.set_forkserver_preload(["pipeline.run.fork_server", *self.preload])
-                forkserver.ensure_running()
+                with _hangup_blocked():
+                    forkserver.ensure_running()
             else:  # pragma: no cover - Windows
                 self._ctx = mp.get_context("spawn")
         return self
