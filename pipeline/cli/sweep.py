@@ -36,7 +36,7 @@ def sweep(
     sweep_file: Annotated[Path | None, typer.Option("--file", "-f", help="A sweep file (study, grid, seeds, set) instead of --study, --grid, --starts and --set.")] = None,
     seeds: Annotated[int | None, typer.Option("--seeds", "--starts", min=1, help="Starting configurations per goal: the first N of the study's (the same as simulate's --starts), or more, drawn from the same seed \\[default: the study's].")] = None,
     sets: Annotated[list[str] | None, typer.Option("--set", help="Fixed override for every point, KEY=VALUE (repeatable).")] = None,
-    out_dir: Annotated[Path | None, typer.Option("--out", "-o", help="Output directory \\[default: runs/NAME-sweep, NAME the study's name].")] = None,
+    out_dir: Annotated[Path | None, typer.Option("--out", "-o", help="Output directory \\[default: runs/STUDY-sweep; with --file, runs/NAME, the file's `name:` or else its stem].")] = None,
     executor: ExecutorOpt = "local",
     scheduler: SchedulerOpt = None,
     shared_dir: SharedDirOpt = False,
