@@ -167,9 +167,10 @@ def run_in_daemon(argv: list[str]) -> int | None:
     ``DISK_ASSEMBLY_DAEMON=off``): the caller then runs it cold.
 
     Signals do to the command what they would do to a cold one: Ctrl-C interrupts it (it keeps
-    its finished runs), SIGTERM and SIGHUP end it and its workers and then this client, Ctrl-Z
-    stops them with this client and ``fg`` or ``bg`` resumes them. Before the command has
-    started, any of them ends the client and nothing runs."""
+    its finished runs), SIGTERM and SIGHUP reach it and its workers (this client then returns the
+    command's exit status, or dies of the signal if the command did), Ctrl-Z stops them with
+    this client and ``fg`` or ``bg`` resumes them. Before the command has started, any of them
+    ends the client and nothing runs."""
     if os.environ.get("DISK_ASSEMBLY_DAEMON", "").lower() in OFF_VALUES or not argv or argv[0] not in SERVED:
         return None
     if sys.getprofile() is not None or sys.gettrace() is not None:  # a profiler wants this process
@@ -178,6 +179,7 @@ def run_in_daemon(argv: list[str]) -> int | None:
     if sock is None:
         return None
     group: list[int] = []  # the command's process group, once it has started
+    forwarded: list[int] = []  # SIGTERM or SIGHUP passed on to it
 
     def on_signal(signum: int, frame: Any) -> None:
         if not group:
@@ -188,12 +190,11 @@ def run_in_daemon(argv: list[str]) -> int | None:
             except OSError:
                 pass
             return
-        try:
+        try:  # a command that handles it unwinds and reports its status; one that dies of it takes this client too
             os.killpg(group[0], signum)
         except OSError:
             pass
-        signal.signal(signum, signal.SIG_DFL)
-        os.kill(os.getpid(), signum)
+        forwarded.append(signum)
 
     def on_stop(signum: int, frame: Any) -> None:
         if group:
@@ -243,6 +244,9 @@ def run_in_daemon(argv: list[str]) -> int | None:
                 try:
                     reply, _ = receive(sock)
                 except (OSError, ConnectionError, ValueError):
+                    if forwarded:  # it died of the signal: so does this client, as a cold command would
+                        signal.signal(forwarded[0], signal.SIG_DFL)
+                        os.kill(os.getpid(), forwarded[0])
                     print("disk-assembly: the daemon's command ended without an exit status (it was killed); "
                           "see `disk-assembly daemon status`", file=sys.stderr)
                     return 1

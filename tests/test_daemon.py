@@ -320,8 +320,10 @@ def test_sigterm_ends_the_command_and_ctrl_z_stops_it(tmp_path, daemon, referenc
     proc.send_signal(signal.SIGCONT)
     _wait_for_checkpoints(out, stopped_at + 2, proc)
     proc.send_signal(signal.SIGTERM)
-    proc.wait(timeout=30)
-    assert proc.returncode == -signal.SIGTERM  # as a cold command dies of it
+    _, stderr = proc.communicate(timeout=30)
+    assert proc.returncode == 143, stderr  # as a cold command exits, unwinding as from Ctrl-C
+    assert "terminated (SIGTERM): finished runs are kept" in stderr.decode(), stderr
+    assert "Traceback" not in stderr.decode(), stderr
     _wait_no_command(daemon)
     assert cli(daemon, *STUDY, "--out", str(out)).returncode == 0
     assert read_all(out) == reference

@@ -88,6 +88,13 @@ def test_a_ctrl_c_swallowed_mid_run_still_stops_the_study():
             with pytest.raises(KeyboardInterrupt):
                 stop.check()
         assert stop.exit_code == 128 + sig
+    with stoppable() as stop:  # a repeat while the command unwinds is noted, not raised into the clean-up
+        with pytest.raises(KeyboardInterrupt):
+            os.kill(os.getpid(), signal.SIGTERM)
+            time.sleep(1)
+        os.kill(os.getpid(), signal.SIGINT)
+        time.sleep(0.2)
+    assert stop.seen == [signal.SIGTERM, signal.SIGINT] and stop.exit_code == 143
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
     assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL
 

@@ -46,7 +46,8 @@ class Stop:
 
 @contextlib.contextmanager
 def stoppable() -> Iterator[Stop]:
-    """Turn Ctrl-C, SIGTERM and SIGHUP into a KeyboardInterrupt the command unwinds from.
+    """Turn Ctrl-C, SIGTERM and SIGHUP into a KeyboardInterrupt the command unwinds from; the
+    first one only, later ones are noted.
 
     A signal someone else handles here (a test harness, an embedding app) or that the process
     was started ignoring (``nohup``, a script's background job) is left as it is."""
@@ -57,7 +58,11 @@ def stoppable() -> Iterator[Stop]:
 
     def handler(signum: int, frame: object) -> None:
         stop.seen.append(signum)
-        raise KeyboardInterrupt
+        if len(stop.seen) == 1:
+            raise KeyboardInterrupt
+        # a repeat while the command unwinds (a second Ctrl-C; a daemon's client going after its
+        # SIGTERM) raised inside whatever the clean-up was doing, threading's locks included, and
+        # ended it in a traceback; SIGQUIT (Ctrl-\) or SIGKILL still end a stuck command at once
 
     expected = {signal.SIGINT: signal.default_int_handler, signal.SIGTERM: signal.SIG_DFL,
                 signal.SIGHUP: signal.SIG_DFL}
