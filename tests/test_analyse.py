@@ -237,7 +237,7 @@ def synthetic_runs(value, goals=("a", "b", "c", "d"), starts=8, n_parts=6, succe
         for cfg in range(starts):
             v = float(value(rank, cfg))
             rows.append({"run_id": f"{g}-{cfg:02d}", "study": "synthetic", "goal": g, "config": cfg,
-                         "log10_beta": 57.0 - 2 * rank, "n_parts": n_parts, "success": success,
+                         "seed": 1995 + cfg, "log10_beta": 57.0 - 2 * rank, "n_parts": n_parts, "success": success,
                          "termination": "assembled" if success else "fixed_point", "switches": 3 * n_parts * v,
                          "npl": 5 * v, "rpl": 30 * v, "pi": 0.03 * v, "pi_budget": 10 * v, "goal_tol": 0.05})
     return pd.DataFrame(rows)
@@ -254,6 +254,27 @@ def test_trend_detects_rise_fall_and_nothing():
     assert not flat.loc["npl", "worsens"] and not flat.loc["npl", "improves"]
     two = summary.trend_table(synthetic_runs(lambda r, c: 1 + 0.1 * r + noise[r, c], goals=("a", "f")))
     assert (two["test"].iloc[0], bool(two["worsens"].iloc[0])) == ("wilcoxon", True)
+
+
+def test_goals_of_different_part_counts_rank_by_parts_and_unshared_starts_are_not_paired():
+    """A generated study's cells: beta grows with the part count, so ranking by beta alone made
+    the 12-part cell the easiest and every metric "improve" with difficulty; and its cells draw
+    instances of their own, so pairing runs by start index paired unrelated problems."""
+    rows = []
+    for n, beta, v in ((4, 20.0, 1.0), (8, 120.0, 2.0), (12, 300.0, 3.0), (12, 290.0, 3.5)):
+        for i in range(5):
+            rows.append({"run_id": f"n{n}-{beta:g}-{i}", "goal": f"n{n}-{beta:g}", "config": i,
+                         "seed": int(1000 * n + beta + i), "n_parts": n, "log10_beta": beta + 0.1 * i,
+                         "npl": v + 0.01 * i, "rpl": v, "switches": v, "pi": v, "pi_budget": v,
+                         "success": v < 3, "termination": "assembled"})
+    runs = pd.DataFrame(rows)
+    assert summary.difficulty_order(runs) == ["n4-20", "n8-120", "n12-300", "n12-290"]
+    assert not summary.shared_starts(runs) and not summary.beta_ranks_goals(runs)
+    t = summary.trend(runs, "npl")
+    assert t["test"] == "kendall" and t["p_value"] < 1e-3 and t["p_fall"] > 0.99 and t["blocks"] == 0
+    assert list(summary.per_goal(runs)["goal"]) == summary.difficulty_order(runs)
+    assert compare.references(runs) == {}  # the paper's lines stand for one part count
+    assert summary.shared_starts(synthetic_runs(lambda r, c: 1.0))
 
 
 def test_comparison_verdicts_follow_the_data():

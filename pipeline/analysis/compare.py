@@ -47,7 +47,10 @@ RISES = {
 
 
 def references(runs: pd.DataFrame) -> dict[str, tuple[float, str]]:
-    """Reference lines for the figures: the paper's npl, rpl and switches (3 per part)."""
+    """Reference lines for the figures: the paper's npl, rpl and switches (3 per part); none for
+    a study whose goals differ in part count, where one line cannot stand for all of them."""
+    if runs["n_parts"].nunique() > 1:
+        return {}
     n_parts = int(runs["n_parts"].median())
     sw = PAPER["switches_per_part"].value * n_parts
     return {"npl": (PAPER["npl"].value, f"paper ≈ {PAPER['npl'].value:g}"),

@@ -3,7 +3,8 @@
 Figures are built on ``matplotlib.figure.Figure`` directly, never through pyplot: no global
 state and no GUI backend, so they render the same headless (Agg), in a pipeline stage, in
 tests and in a Jupyter kernel. The x axis is the destination log10 beta, reversed so that
-difficulty grows to the right, as in the paper.
+difficulty grows to the right, as in the paper; where beta does not order the goals (goals
+of different part counts, :mod:`pipeline.analysis.summary`), it is their difficulty rank.
 """
 
 from __future__ import annotations
@@ -32,18 +33,32 @@ SHORT = {"npl": "npl", "rpl": "rpl", "switches": "switches", "pi": "pi = |b(t_f)
          "pi_budget": "|b - d| after 3 switches per part"}
 
 
+def _by_beta(summary: pd.DataFrame) -> bool:
+    """Whether the goals, in the summary's (difficulty) order, have falling log10 beta."""
+    return bool((summary["log10_beta"].diff().dropna() < 0).all())
+
+
+def _x(summary: pd.DataFrame) -> list[float]:
+    return list(summary["log10_beta"]) if _by_beta(summary) else [float(i) for i in range(1, len(summary) + 1)]
+
+
 def _difficulty_axis(ax, summary: pd.DataFrame) -> None:
+    ax.grid(alpha=0.3)
+    labels = [str(g) for g in summary["goal"]]
+    if not _by_beta(summary):  # the goals by rank, named below: log10 beta compares only as many parts
+        ax.set_xlabel("goal: more parts, then smaller log$_{10}$ β  (harder →)")
+        ax.set_xticks(_x(summary), labels, rotation=60, ha="right", fontsize=7)
+        return
     ax.set_xlabel("destination log$_{10}$ β  (harder →)")
     ax.invert_xaxis()
-    ax.grid(alpha=0.3)
     top = ax.secondary_xaxis("top")
-    top.set_xticks(list(summary["log10_beta"]), [str(g) for g in summary["goal"]])
+    top.set_xticks(list(summary["log10_beta"]), labels)
     top.tick_params(length=0, labelsize=8)
 
 
 def metric_vs_difficulty(summary: pd.DataFrame, metric: str, ax=None, title: str | None = None,
                          reference: tuple[float, str] | None = None) -> Figure | None:
-    """Mean ± std of ``metric`` per goal against destination log10 beta.
+    """Mean ± std of ``metric`` per goal against destination log10 beta (or difficulty rank).
 
     ``reference`` = (value, label) draws a dashed line at a value the paper reports (e.g.
     npl ≈ 5). Returns the new Figure when ``ax`` is None, else draws into ``ax`` and returns None.
@@ -52,7 +67,7 @@ def metric_vs_difficulty(summary: pd.DataFrame, metric: str, ax=None, title: str
     if ax is None:
         fig = Figure(figsize=(4.6, 3.2), layout="constrained")
         ax = fig.add_subplot()
-    ax.errorbar(summary["log10_beta"], summary[f"{metric}_mean"], yerr=summary[f"{metric}_std"],
+    ax.errorbar(_x(summary), summary[f"{metric}_mean"], yerr=summary[f"{metric}_std"],
                 fmt="o-", capsize=3, color="tab:blue", ecolor="tab:gray", lw=1.2, ms=5)
     if reference is not None:
         ax.axhline(reference[0], ls="--", lw=1, color="tab:red", label=reference[1])
@@ -72,9 +87,9 @@ def success_vs_difficulty(summary: pd.DataFrame, ax=None) -> Figure | None:
     rate = summary["success_rate"]
     # the Wilson bounds can miss 0 or 1 by a rounding error: no negative error bars
     yerr = [(100 * (rate - summary["success_lo"])).clip(lower=0), (100 * (summary["success_hi"] - rate)).clip(lower=0)]
-    ax.errorbar(summary["log10_beta"], 100 * rate, yerr=yerr, fmt="s-", capsize=3,
+    ax.errorbar(_x(summary), 100 * rate, yerr=yerr, fmt="s-", capsize=3,
                 color="tab:green", ecolor="tab:gray", lw=1.2, ms=5)
-    for x, k, n in zip(summary["log10_beta"], summary["assembled"], summary["runs"], strict=True):
+    for x, k, n in zip(_x(summary), summary["assembled"], summary["runs"], strict=True):
         ax.annotate(f"{k}/{n}", (x, 100 * k / n), textcoords="offset points", xytext=(0, 5), ha="center",
                     fontsize=7)
     ax.set_ylim(-5, 110)

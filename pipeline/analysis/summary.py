@@ -3,6 +3,11 @@
 Difficulty is the paper's: a goal is harder the smaller its destination log10 beta. Goals are
 therefore ordered by decreasing ``log10_beta`` and ranked 1 (easiest) upwards. Every metric
 here is "larger is worse", so "worsens with difficulty" means "rises as log10 beta falls".
+
+Beta is a product over the parts, so it only compares goals of as many parts: in a study whose
+goals differ in part count (the generated and hard ones, where a "goal" is a cell of random
+instances), more parts rank harder first, and log10 beta orders the goals of one part count.
+The trend tests pair runs by start only where every goal is run from the same starts.
 """
 
 from __future__ import annotations
@@ -65,13 +70,35 @@ def per_goal(runs: pd.DataFrame, by: str = "goal") -> pd.DataFrame:
             row[f"{m}_std"] = float(g[m].std(ddof=1)) if n > 1 else np.nan
         rows.append(row)
     out = pd.DataFrame(rows)
-    return out.sort_values("log10_beta", ascending=False, ignore_index=True)
+    if by != "goal":
+        return out.sort_values("log10_beta", ascending=False, ignore_index=True)
+    rank = {g: i for i, g in enumerate(difficulty_order(runs))}
+    return out.sort_values("goal", key=lambda c: c.astype(str).map(rank), ignore_index=True)
+
+
+def beta_ranks_goals(runs: pd.DataFrame) -> bool:
+    """Whether log10 beta alone orders the goals: all of them have as many parts."""
+    return "n_parts" not in runs or runs["n_parts"].nunique() <= 1
 
 
 def difficulty_order(runs: pd.DataFrame) -> list[str]:
-    """Goal labels from easiest (largest destination log10 beta) to hardest."""
-    beta = runs.groupby("goal", observed=True)["log10_beta"].mean()
-    return [str(g) for g in beta.sort_values(ascending=False, kind="stable").index]
+    """Goal labels from easiest to hardest: by decreasing destination log10 beta, after the
+    part count where goals differ in it (the module's docstring says why)."""
+    g = runs.groupby("goal", observed=True)
+    key = pd.DataFrame({"beta": g["log10_beta"].mean()})
+    key["parts"] = g["n_parts"].mean() if "n_parts" in runs else 0
+    key = key.sort_values(["parts", "beta"], ascending=[True, False], kind="stable")
+    return [str(x) for x in key.index]
+
+
+def shared_starts(runs: pd.DataFrame) -> bool:
+    """Whether every goal is run from the same starts (the paper's common random numbers): each
+    start index has one seed and one part count under every goal. A generated study's cells
+    draw instances of their own, so its ``config`` 0 of two cells are unrelated problems."""
+    if "seed" not in runs or "config" not in runs:
+        return False
+    cols = ["seed", "n_parts"] if "n_parts" in runs else ["seed"]
+    return bool((runs.groupby("config", observed=True)[cols].nunique() <= 1).all().all())
 
 
 def with_derived(runs: pd.DataFrame) -> pd.DataFrame:
@@ -131,11 +158,13 @@ def termination_table(runs: pd.DataFrame) -> pd.DataFrame:
 def trend(runs: pd.DataFrame, metric: str) -> dict[str, Any]:
     """Does ``metric`` rise with difficulty? A one-sided test that uses the shared starts.
 
-    Every goal is run from the same starting configurations (common random numbers), so
-    the test compares goals within each start: Page's L test for an ordered alternative
-    (goals in increasing difficulty) when there are three goals or more, the Wilcoxon
-    signed-rank test on hardest minus easiest when there are two. Spearman's rho over all
-    runs is reported as the descriptive effect size.
+    Where every goal is run from the same starting configurations (common random numbers, as
+    in the paper), the test compares goals within each start: Page's L test for an ordered
+    alternative (goals in increasing difficulty) when there are three goals or more, the
+    Wilcoxon signed-rank test on hardest minus easiest when there are two. Where the goals'
+    runs are unrelated (``shared_starts`` is false), it is Kendall's tau between the goal's
+    difficulty rank and the metric over all runs (the Jonckheere-Terpstra test for ordered
+    groups). Spearman's rho over all runs is reported as the descriptive effect size.
     """
     runs = with_derived(runs) if metric in ("switches_per_part", "failure") else runs
     order = difficulty_order(runs)
@@ -151,6 +180,13 @@ def trend(runs: pd.DataFrame, metric: str) -> dict[str, Any]:
     by_goal = runs.groupby("goal", observed=True)[metric].mean()
     res["easiest_mean"] = float(by_goal[order[0]])
     res["hardest_mean"] = float(by_goal[order[-1]])
+    if not shared_starts(runs):
+        ok = np.isfinite(values.to_numpy())
+        if values[ok].nunique() > 1 and rank[ok].nunique() > 1:
+            res["test"] = "kendall"
+            res["p_value"] = float(stats.kendalltau(rank[ok], values[ok], alternative="greater").pvalue)
+            res["p_fall"] = float(stats.kendalltau(rank[ok], values[ok], alternative="less").pvalue)
+        return res
     wide = runs.pivot_table(index="config", columns="goal", values=metric, aggfunc="mean", observed=True)
     wide = wide.reindex(columns=order).dropna()
     res["blocks"] = len(wide)

@@ -84,8 +84,13 @@ def _print(result: Analysis, target: Path | None) -> None:
     out.print("not assembled: " + ("; ".join(why) if why else "none"), highlight=False)
     t = result.trends
     rises = [f"{m} (p={p:.2g})" for m, p, w in zip(t["metric"], t["p_value"], t["worsens"], strict=True) if w]
-    out.print("rises with difficulty (one-sided, shared starts): " + (", ".join(rises) or "none"), highlight=False,
-              soft_wrap=True)
+    from pipeline.analysis.summary import beta_ranks_goals
+
+    how = "one-sided, paired by shared starts" if set(t["test"]) & {"page", "wilcoxon"} else \
+        "one-sided Kendall's tau over all runs: the goals share no starts"
+    if not beta_ranks_goals(runs):
+        how += "; goals with more parts rank harder, then those with smaller log10 β"
+    out.print(f"rises with difficulty ({how}): " + (", ".join(rises) or "none"), highlight=False, soft_wrap=True)
     from pipeline.analysis.instances import instance_of, most_different
     from pipeline.sinks.viewers import replay_hint
 
