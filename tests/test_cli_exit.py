@@ -50,14 +50,18 @@ def test_a_path_the_file_system_refuses_is_one_line_not_a_traceback(tmp_path):
     assert afile.read_text() == "mine"
 
 
-def test_options_the_executor_would_ignore_are_refused(tmp_path):
+def test_options_that_would_be_ignored_are_refused(tmp_path):
     out = str(tmp_path / "x")
+    problem = tmp_path / "two.yaml"
+    problem.write_text("name: two\nworkspace: {xmin: 0, xmax: 80, ymin: 0, ymax: 80}\n"
+                       "robot: {radius: 3, start: [5, 5]}\nparts:\n  - {radius: 4, start: [20, 20], goal: [40, 40]}\n")
     for args, said in ((["sweep", "--file", "sweeps/k-grid.yaml", "--starts", "1"], "--file and --starts"),
                        (["sweep", "--file", "sweeps/k-grid.yaml", "--set", "k2=8", "--study", "smoke"],
                         "--file and --study, --set"),
                        (["simulate", "--shared-dir"], "--shared-dir: only with --executor dask --scheduler"),
                        (["simulate", "-e", "dask", "--scheduler", "tcp://127.0.0.1:1", "-j", "2"], "--jobs: not with"),
-                       (["simulate", "--batch", "3"], "--batch: only with --executor dask")):
+                       (["simulate", "--batch", "3"], "--batch: only with --executor dask"),
+                       (["simulate", "--problem", str(problem), "--study", "hard"], "--problem and --study")):
         r = cli(*args, "--out", out)
         assert r.returncode == 2 and r.stderr.startswith(f"error: {said}"), (args, r.stderr)
     assert not (tmp_path / "x").exists()

@@ -197,3 +197,16 @@ def test_two_grid_points_that_set_makes_the_same_are_refused():
     with pytest.raises(InputError, match="the points policy=corrected and policy=annealed run with the same"):
         sweep_study("smoke", {"policy": ["corrected", "annealed"]}, overrides={"k3_anneal": 1.0})
     assert len(sweep_study("smoke", {"policy": ["corrected", "annealed"]}).runs) == 2 * 6
+
+
+@pytest.mark.parametrize("generate", ["n_parts: [4, 4], density: [0.35]", "n_parts: [4], density: [0.351, 0.35]"])
+def test_a_study_naming_two_runs_alike_is_refused_before_anything_is_written(tmp_path, generate):
+    """``n_parts: [4, 4]`` (or two densities one label rounds alike) made two runs of one id:
+    the command exited 0 with two rows under it and one states table written over the other."""
+    from pipeline.errors import InputError
+
+    f = tmp_path / "twice.yaml"
+    f.write_text(f"name: twice\ngenerate: {{{generate}, instances: 1, seed: 1}}\n")
+    with pytest.raises(InputError, match="two runs are named n04-d0.35-00"):
+        run_study(load_study(str(f)), Outputs(tmp_path / "out", states=False, record=False))
+    assert not (tmp_path / "out").exists()

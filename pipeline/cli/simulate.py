@@ -47,7 +47,7 @@ def _note_starts(st: Study, starts: int | None) -> None:
 
 @user_errors
 def simulate(
-    study: Annotated[str, typer.Option("--study", "-s", help="Built-in study name (see `studies`) or a study file.")] = "paper",
+    study: Annotated[str | None, typer.Option("--study", "-s", help="Built-in study name (see `studies`) or a study file \\[default: paper].", show_default=False)] = None,
     problem: Annotated[Path | None, typer.Option("--problem", "-p", help="Run one problem file (YAML/JSON) instead of a study.")] = None,
     sets: SetOpt = None,
     out_dir: Annotated[Path | None, typer.Option("--out", "-o", help="Output directory \\[default: runs/<study>].")] = None,
@@ -106,7 +106,9 @@ def simulate(
     changes = overrides(sets)
     if policy is not None:
         changes = {"policy": policy, **changes}
-    st = problem_study(problem, changes) if problem else load_study(study, changes)
+    if problem is not None and study is not None:
+        raise InputError("--problem and --study: the problem file is the study; give one of them")
+    st = problem_study(problem, changes) if problem else load_study(study or "paper", changes)
     _note_starts(st, starts)
     st = st.select(run_ids=run_ids, goals=goals, max_starts=starts)
     if not st.runs:

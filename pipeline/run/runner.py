@@ -268,8 +268,22 @@ def run_study(
     ``on_progress(run_id, run_row, reused)`` is called once per run as it finishes. Holds the
     directory's writer lock throughout (:mod:`pipeline.run.lock`): a second writer fails at once.
     """
+    _check_unique_ids(study)
     with writer_lock(out.directory):
         return _run_study(study, out, executor or InlineExecutor(), fresh, on_progress)
+
+
+def _check_unique_ids(study: Study) -> None:
+    """Refuse a study that names two runs alike: their states tables and recordings overwrote
+    each other, and the tables held two rows under one id, which ``analyse`` then refused. A
+    generated study gets them from a value listed twice (``n_parts: [4, 4]``) or from two
+    that its labels round alike (densities 0.351 and 0.35 are both ``d0.35``)."""
+    seen: set[str] = set()
+    for spec in study.runs:
+        if spec.run_id in seen:
+            raise InputError(f"study {study.name}: two runs are named {spec.run_id} (a value listed twice in the study "
+                             "file, or two that round to the same label?); every run needs a name of its own")
+        seen.add(spec.run_id)
 
 
 def _run_study(study: Study, out: Outputs, executor: Executor, fresh: bool,
