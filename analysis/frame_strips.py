@@ -61,6 +61,10 @@ runs.set_index("run_id").loc[list(chosen.values()), cols[1:]]
 # ## Like Fig. 3: a start near the goal, on the easiest goal
 
 # %%
+no_states = [rid for rid in chosen.values() if not tables.has_states(rid)]
+if no_states:  # a sweep keeps no states by default: say so, rather than a traceback from the reader
+    raise SystemExit(f"error: {P['study_dir']}: no states table for {', '.join(no_states)}, so no frame strip; "
+                     "run the study again with --states (e.g. `disk-assembly sweep ... --states`)")
 strips = {name: frame_strip(tables, rid, n_frames=P["n_frames"]) for name, rid in chosen.items()}
 show(strips["frames_easiest"])
 

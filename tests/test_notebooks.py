@@ -125,6 +125,18 @@ def test_parameters_precedence(tmp_path, monkeypatch):
     assert p["study_dir"] == sub / "here" and p["n_frames"] == 3
 
 
+def test_a_variable_the_notebook_does_not_take_is_named(tmp_path, monkeypatch, capsys):
+    """``DISK_ASSEMBLY_STUDY_DIR`` given to a notebook that reads ``SWEEP_DIR`` analysed the
+    default sweep without a word; the command line's own variables are not the notebook's."""
+    monkeypatch.chdir(tmp_path)
+    p = parameters({"sweep_dir": "runs/k-grid"}, paths=("sweep_dir",),
+                   environ={f"{ENV_PREFIX}STUDY_DIR": "x", f"{ENV_PREFIX}DAEMON": "off"})
+    assert p["sweep_dir"] == tmp_path / "runs" / "k-grid"
+    err = capsys.readouterr().err
+    assert "DISK_ASSEMBLY_STUDY_DIR: not a parameter" in err and "DISK_ASSEMBLY_SWEEP_DIR" in err
+    assert "DAEMON" not in err.split("ignored")[0]
+
+
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=lambda p: p.stem)
 def test_is_a_jupytext_percent_notebook(path):
     jupytext = pytest.importorskip("jupytext")

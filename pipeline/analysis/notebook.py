@@ -25,6 +25,7 @@ from pipeline.errors import InputError
 
 ENV_PREFIX = "DISK_ASSEMBLY_"
 PARAMS_FILE = "params.yaml"
+CLI_VARIABLES = ("DISK_ASSEMBLY_DAEMON", "DISK_ASSEMBLY_DAEMON_DIR")  # the command line's, not a notebook's
 
 
 def project_root(start: Path | None = None) -> Path | None:
@@ -72,6 +73,15 @@ def parameters(defaults: dict[str, Any], paths: tuple[str, ...] = ("study_dir", 
             values["study_dir"] = f"runs/{data['study']}"
         section = data.get("notebooks") or {}
         values.update({k: v for k, v in section.items() if k in values})
+    unknown = sorted(k for k in env if k.startswith(ENV_PREFIX) and k not in CLI_VARIABLES
+                     and k[len(ENV_PREFIX):].lower() not in defaults)
+    defaulted = [k for k in paths if k in defaults and ENV_PREFIX + k.upper() not in env]
+    if unknown and defaulted:  # misspelt, or another notebook's name for it: this one reads its default instead
+        import sys
+
+        print(f"note: {', '.join(unknown)}: not a parameter of this notebook, ignored; it takes "
+              f"{', '.join(ENV_PREFIX + k.upper() for k in defaults)}, and reads "
+              f"{', '.join(f'{k} = {values[k]}' for k in defaulted)}", file=sys.stderr)
     for key, default in defaults.items():
         text = env.get(ENV_PREFIX + key.upper())
         if text is not None:
@@ -82,6 +92,12 @@ def parameters(defaults: dict[str, Any], paths: tuple[str, ...] = ("study_dir", 
             p = Path(values[key])
             values[key] = p if p.is_absolute() else (base[key] / p).resolve()
     return values
+
+
+def shown_path(path: Path) -> Path:
+    """``path`` as a report should name it: from the project's root when it is inside it."""
+    root = project_root()
+    return path.relative_to(root) if root is not None and path.is_relative_to(root) else path
 
 
 def show(fig: Any) -> None:
