@@ -111,3 +111,19 @@ def test_more_starts_than_the_study_has_take_them_all_and_say_so(tmp_path, warm)
     assert r.exit_code == 0 and "study smoke has 3 starting configurations a goal; --starts 5 takes all" in said, said
     assert "sweep --starts 5" in said
     assert len(checkpointed(d)) == 3
+
+
+def test_sweep_starts_on_a_study_of_random_instances_takes_its_first_ones(tmp_path, warm):
+    """`sweep --starts N` refused every N on the generated and hard studies (they have no random
+    starts to draw); it now takes the first N instances a cell, as `simulate --starts` does."""
+    gen = tmp_path / "gen.yaml"
+    gen.write_text("name: gen\ngenerate: {n_parts: [3], density: [0.25, 0.35], instances: 3, seed: 5}\n")
+    d = tmp_path / "s"
+    base = ["sweep", "--study", str(gen), "--grid", "k3=16,24", "-q", "-j", "1", "--out", str(d)]
+    r = invoke(*base, "--starts", "2")
+    assert r.exit_code == 0, r.output
+    assert sorted(checkpointed(d)) == sorted(f"p{p}-n03-d0.{d_}-0{i}" for p in (0, 1) for d_ in (25, 35)
+                                             for i in (0, 1))
+    r = invoke(*base, "--starts", "4")
+    said = " ".join(r.output.split())
+    assert r.exit_code == 2 and "has 3 instances a cell and no random starts to draw more of" in said, said

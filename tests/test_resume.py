@@ -138,6 +138,20 @@ def test_a_study_leaves_what_it_did_not_write_alone(tmp_path, warm):
     assert not list((project / "states").glob(".*.tmp"))
 
 
+def test_fresh_into_a_new_directory_runs(tmp_path, warm):
+    """The writer lock is taken first and makes the directory: --fresh then saw a non-empty
+    directory that no study wrote (only the lock in it) and refused to run."""
+    from typer.testing import CliRunner
+
+    from pipeline.cli import app
+
+    out = tmp_path / "new"
+    r = CliRunner().invoke(app, ["simulate", "--study", "smoke", "--run", "a-00", "--no-record", "-q", "-j", "1",
+                                 "--out", str(out), "--fresh"])
+    assert r.exit_code == 0, r.output
+    assert (out / "runs.parquet").exists()
+
+
 def test_a_damaged_per_run_file_is_made_again_not_reused(tmp_path, warm):
     """A resume reused any states table or recording that existed; one cut short (a full disk,
     a copy broken off) is now found and its run simulated again, the rest reused."""

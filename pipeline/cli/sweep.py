@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 
@@ -28,13 +28,16 @@ from pipeline.cli.common import (
 )
 from pipeline.errors import InputError
 
+if TYPE_CHECKING:
+    from pipeline.model.study import Study
+
 
 @user_errors
 def sweep(
     study: Annotated[str | None, typer.Option("--study", "-s", help="Built-in study name or a study file \\[default: paper].", show_default=False)] = None,
     grid: Annotated[list[str] | None, typer.Option("--grid", help="KEY=V1,V2,... (repeatable; the sweep is the product).")] = None,
     sweep_file: Annotated[Path | None, typer.Option("--file", "-f", help="A sweep file (study, grid, seeds, set) instead of --study, --grid, --starts and --set.")] = None,
-    seeds: Annotated[int | None, typer.Option("--seeds", "--starts", min=1, help="Starting configurations per goal: the first N of the study's (the same as simulate's --starts), or more, drawn from the same seed \\[default: the study's].")] = None,
+    seeds: Annotated[int | None, typer.Option("--seeds", "--starts", min=1, help="Starting configurations per goal: the first N of the study's (the same as simulate's --starts), or more, drawn from the same seed; of a study of random instances (generated, hard), the first N a cell \\[default: the study's].")] = None,
     sets: Annotated[list[str] | None, typer.Option("--set", help="Fixed override for every point, KEY=VALUE (repeatable).")] = None,
     out_dir: Annotated[Path | None, typer.Option("--out", "-o", help="Output directory \\[default: runs/STUDY-sweep; with --file, runs/NAME, the file's `name:` or else its stem].")] = None,
     executor: ExecutorOpt = "local",
@@ -74,7 +77,9 @@ def sweep(
             if key in parsed:
                 raise InputError(f"--grid {key}: given twice")
             parsed[key] = values
-        st = sweep_study(study or "paper", parsed, seeds, overrides(sets))
+        st = sweep_study(study or "paper", parsed, None, overrides(sets))
+        if seeds is not None:
+            st = _with_starts(st, study or "paper", parsed, seeds, overrides(sets))
     target = output_directory(out_dir or Path("runs") / st.name, executor, scheduler, shared_dir)
     ex = make_executor(executor, scheduler, jobs, st.runs, retries, batch, record=record)
 
@@ -101,3 +106,18 @@ def _print_points(runs, title: str) -> None:
         table.add_row(point, str(len(g)), f"{g['success'].mean():.0%}", f"{g['npl'].mean():.3g}",
                       f"{g['rpl'].mean():.3g}", f"{g['switches'].mean():.3g}", f"{g['pi_budget'].mean():.3g}")
     out.print(table)
+
+
+def _with_starts(st: Study, base: str, grid: dict, seeds: int, fixed: dict) -> Study:
+    """``--starts N``: a study with random starts draws N of them from its seed; one of random
+    instances (generated, hard: no starts to draw) takes its first N a cell, as simulate's
+    ``--starts`` does, and cannot give more than its file's ``instances``."""
+    from pipeline.model.sweep import sweep_study
+
+    if "starts" in st.spec["sweep"]["study"]:
+        return sweep_study(base, grid, seeds, fixed)  # drawn again: a paper-like study builds in milliseconds
+    have = 1 + max((r.config for r in st.runs), default=-1)
+    if seeds > have:
+        raise InputError(f"--starts {seeds}: study {base} has {have} instances a cell and no random starts to draw "
+                         "more of; raise `instances` in its file for more")
+    return st.select(max_starts=seeds)

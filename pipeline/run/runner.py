@@ -38,7 +38,7 @@ from pipeline.errors import InputError
 from pipeline.model.study import RunSpec, Study
 from pipeline.run.checkpoints import Checkpoints
 from pipeline.run.executors import Executor, InlineExecutor
-from pipeline.run.lock import writer_lock
+from pipeline.run.lock import LOCK_NAME, writer_lock
 from pipeline.sinks import rrd_framing, tables
 from pipeline.solve import solve
 
@@ -216,7 +216,9 @@ def prepare_directory(study: Study, out: Outputs, fresh: bool, fp: str | None = 
     meta = d / "study.json"
     resolved = study.resolved() if fresh or not meta.exists() else None  # once: for the hash and study.json
     fp = fp or study.fingerprint(resolved)
-    if fresh and d.is_dir() and any(d.iterdir()) and not any((d / m).exists() for m in STUDY_MARKERS):
+    # the writer lock is this command's own (taken first, it makes the directory): a new --out is empty
+    holds_files = d.is_dir() and any(p.name != LOCK_NAME for p in d.iterdir())
+    if fresh and holds_files and not any((d / m).exists() for m in STUDY_MARKERS):
         # --fresh deletes states/ and recordings/ wholesale: never in a directory we did not write
         raise InputError(f"{d}: not a study directory (no study.json, runs.parquet or .checkpoints), so --fresh "
                          "will not empty it; give a new or empty --out")
