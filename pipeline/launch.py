@@ -14,6 +14,8 @@ def main() -> None:  # pragma: no cover - the console script
     code = run_in_daemon(sys.argv[1:])
     if code is not None:
         os._exit(code)
-    from pipeline.cli import main as cold
-
+    try:
+        from pipeline.cli import main as cold
+    except KeyboardInterrupt:  # Ctrl-C while the command's modules load: nothing has started
+        os._exit(130)
     cold()

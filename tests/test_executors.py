@@ -33,6 +33,35 @@ def test_a_worker_that_dies_fails_only_the_runs_in_the_air():
     assert isinstance(dict((i, e) for i, _, e in got)[5], BrokenProcessPool)
 
 
+def test_an_interrupted_caller_shuts_the_pool_down_at_once(monkeypatch, tmp_path):
+    """Ctrl-C in the runner while the executor's generator was paused at a yield left the pool
+    open until the generator was collected; the exception's traceback kept it alive, and the
+    command could hang at exit, joining workers that waited for work. Now the runner closes
+    it, and a closed executor does not wait for the batches in flight."""
+    from concurrent.futures import ProcessPoolExecutor
+
+    from pipeline.model.study import load_study
+    from pipeline.run.runner import Outputs, run_study
+
+    calls: list[float] = []
+    shutdown = ProcessPoolExecutor.shutdown
+
+    def recorded(self, *args, **kwargs):
+        calls.append(time.perf_counter())
+        return shutdown(self, *args, **kwargs)
+
+    monkeypatch.setattr(ProcessPoolExecutor, "shutdown", recorded)
+
+    def interrupt(run_id, row, reused):
+        raise KeyboardInterrupt
+
+    study = load_study("smoke")
+    with pytest.raises(KeyboardInterrupt) as caught:  # its traceback holds the runner's frames, as the CLI's does
+        run_study(study, Outputs(tmp_path / "s", states=False, record=False), LocalExecutor(2), on_progress=interrupt)
+    assert caught.value is not None
+    assert len(calls) == 1  # shut down before the frames were let go
+
+
 def _die_on_five(x: int) -> int:
     if x == 5:
         import os

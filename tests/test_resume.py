@@ -75,7 +75,7 @@ def test_interrupted_study_resumes_to_the_same_tables(tmp_path, reference, sig):
 def test_a_ctrl_c_swallowed_mid_run_still_stops_the_study():
     """A KeyboardInterrupt can be dropped where it lands (a destructor, a callback); the signal
     is remembered and raised again after the run in flight, and the handlers are put back."""
-    from pipeline.cli.stopping import stoppable
+    from pipeline.run.stopping import stoppable
 
     for sig in (signal.SIGINT, signal.SIGTERM):
         with stoppable() as stop:
@@ -101,7 +101,7 @@ def test_a_ctrl_c_swallowed_mid_run_still_stops_the_study():
 
 def test_a_signal_the_process_ignores_stays_ignored():
     """Started under ``nohup`` (SIGHUP ignored), a command must not start dying of a hang-up."""
-    from pipeline.cli.stopping import stoppable
+    from pipeline.run.stopping import stoppable
 
     before = signal.signal(signal.SIGHUP, signal.SIG_IGN)
     try:
@@ -222,12 +222,13 @@ def test_a_killed_command_takes_its_pool_with_it(tmp_path):
 
 
 @pytest.mark.skipif(not Path("/proc").is_dir() or not hasattr(os, "pidfd_open"), reason="Linux only")
-@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGHUP])
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM, signal.SIGHUP])
 def test_a_job_ended_by_its_scheduler_or_terminal_cleans_up(tmp_path, reference, sig):
     """SLURM or PBS end a job with SIGTERM to all its processes, a closed terminal sends SIGHUP
     to its process group. Both killed the command on the spot: multiprocessing's temporary
     directory was left behind, with a warning about leaked semaphores (or a dead resource
-    tracker). Now the command unwinds as from Ctrl-C, leaves nothing, and the study resumes."""
+    tracker). Now the command unwinds as from Ctrl-C (to the group as a terminal sends it),
+    leaves nothing, and the study resumes."""
     out, scratch = tmp_path / "study", tmp_path / "tmp"
     scratch.mkdir()
     cmd = [sys.executable, *ARGS[:-3], "--jobs", "2", "-q", "--out", str(out)]

@@ -91,7 +91,10 @@ def main() -> None:  # pragma: no cover - the console script
     """
     from pipeline.cli.common import start_local_pool_early
 
-    start_local_pool_early(sys.argv[1:])
+    try:
+        start_local_pool_early(sys.argv[1:])
+    except KeyboardInterrupt:  # Ctrl-C while the command starts: nothing has run, nothing to say
+        raise SystemExit(130) from None
     if sys.getprofile() is not None or sys.gettrace() is not None:
         app()
         return
@@ -100,6 +103,8 @@ def main() -> None:  # pragma: no cover - the console script
         code: int | str | None = 0
     except SystemExit as exc:
         code = exc.code
+    except KeyboardInterrupt:  # one that landed before the command's own handling (typer building it)
+        code = 130
     atexit._run_exitfuncs()
     if isinstance(code, str):
         print(code, file=sys.stderr)

@@ -64,8 +64,8 @@ def _build(tasks: list[LogTask], study_dir: Path, jobs: int | None, quiet: bool)
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
     from pipeline import io
-    from pipeline.cli.stopping import stoppable
     from pipeline.run.executors import InlineExecutor, LocalExecutor
+    from pipeline.run.stopping import stoppable
     from pipeline.sinks import logstage
 
     io.clean_partial_files(study_dir / "recordings", recursive=False)
@@ -78,13 +78,15 @@ def _build(tasks: list[LogTask], study_dir: Path, jobs: int | None, quiet: bool)
     ) as progress:
         bar = progress.add_task(f"log {study_dir.name}", total=len(tasks))
         try:
-            for task, _, exc in executor.run(logstage.log_run, tasks):
-                if isinstance(exc, InputError):
-                    bad_input.append(str(exc))
-                elif exc is not None:
-                    failed.append(f"run {task.run_id} failed: {type(exc).__name__}: {exc}")
-                progress.update(bar, advance=1)
-                stop.check()
+            with contextlib.closing(executor.run(logstage.log_run, tasks)) as results:  # the pool shut on Ctrl-C too
+                for task, _, exc in results:
+                    if isinstance(exc, InputError):
+                        bad_input.append(str(exc))
+                    elif exc is not None:
+                        failed.append(f"run {task.run_id} failed: {type(exc).__name__}: {exc}")
+                    progress.update(bar, advance=1)
+                    stop.check()
+            stop.check()  # one noted where it could not be raised, after the last recording: still a stop
         except KeyboardInterrupt:
             progress.stop()
             with contextlib.suppress(OSError):  # after a SIGHUP the terminal may be gone

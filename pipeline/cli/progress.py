@@ -10,10 +10,10 @@ from rich.console import Console
 from rich.markup import escape
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
-from pipeline.cli.stopping import stoppable
 from pipeline.model.study import Study
 from pipeline.run.executors import Executor
 from pipeline.run.runner import Outputs, StudyOutcome, run_study
+from pipeline.run.stopping import stoppable
 
 
 def run_with_progress(study: Study, outputs: Outputs, executor: Executor, *, fresh: bool, quiet: bool,
@@ -42,6 +42,7 @@ def run_with_progress(study: Study, outputs: Outputs, executor: Executor, *, fre
 
         try:
             result = run_study(study, outputs, executor, fresh=fresh, on_progress=on_progress)
+            stop.check()  # one noted where it could not be raised, after the last run: still a stop
         except KeyboardInterrupt:
             progress.stop()
             with contextlib.suppress(OSError):  # after a SIGHUP the terminal may be gone

@@ -13,18 +13,25 @@ import multiprocessing as mp
 import os
 import signal
 import time
-from collections.abc import Callable, Iterable, Iterator, Sequence
+from collections.abc import Callable, Generator, Iterable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 from typing import Any, Protocol
 
 from pipeline.errors import InputError
+from pipeline.run import stopping
+
+POLL_S = 0.1  # how long a pool's wait may sit on a noted Ctrl-C (pipeline.run.stopping)
 
 
 class Executor(Protocol):
-    def run(self, fn: Callable[[Any], Any], items: Iterable[Any]) -> Iterator[tuple[Any, Any, BaseException | None]]:
-        """Yield (item, result, error) for every item as it finishes."""
+    def run(self, fn: Callable[[Any], Any], items: Iterable[Any]) -> Generator[tuple[Any, Any, BaseException | None]]:
+        """Yield (item, result, error) for every item as it finishes.
+
+        A generator, so that its caller can close it (``contextlib.closing``): one left paused at
+        a ``yield`` by an exception in the caller (Ctrl-C) shut its pool down only when it was
+        collected, and a command could hang at exit joining workers that waited for work."""
         ...  # pragma: no cover
 
 
@@ -92,23 +99,28 @@ def _exit_when_readable(fd: int) -> None:
     os._exit(1)
 
 
-@contextlib.contextmanager
-def _hangup_blocked() -> Iterator[None]:
-    """Start the fork server (and multiprocessing's resource tracker) with SIGHUP blocked.
+GROUP_SIGNALS = {signal.SIGINT, signal.SIGHUP}  # what a terminal sends the whole process group
 
-    A closed terminal hangs up the whole process group. The command unwinds from it as from
-    Ctrl-C (:mod:`pipeline.cli.stopping`), but the tracker, which ignores only SIGINT and
-    SIGTERM, died of it and was started again with a warning that resources might leak. The
-    mask is inherited through exec and fork, so the workers too finish their batch, as on
-    Ctrl-C, and die with the command if it is killed (``_die_with``)."""
+
+@contextlib.contextmanager
+def _group_signals_blocked() -> Iterator[None]:
+    """Start the fork server (and multiprocessing's resource tracker) with Ctrl-C and SIGHUP
+    blocked.
+
+    Both reach the whole process group; the command alone decides what stops, and unwinds
+    (:mod:`pipeline.run.stopping`). A Ctrl-C while the server was still importing printed its
+    traceback, as the server ignores SIGINT only once started; a hang-up killed the tracker,
+    which ignores only SIGINT and SIGTERM, and it was started again with a warning that
+    resources might leak. The mask is inherited through exec and fork, so the workers too
+    finish their batch, and die with the command if it is killed (``_die_with``)."""
     if not hasattr(signal, "pthread_sigmask"):  # pragma: no cover - not POSIX
         yield
         return
-    signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGHUP})
+    before = signal.pthread_sigmask(signal.SIG_BLOCK, GROUP_SIGNALS)
     try:
         yield
     finally:
-        signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGHUP})
+        signal.pthread_sigmask(signal.SIG_SETMASK, before)
 
 
 def _start_worker(initializer: Callable[[], None] | None, parent: int | None = None) -> None:
@@ -192,11 +204,13 @@ class LocalExecutor:
             if _FORK_WORKERS:
                 self._ctx = mp.get_context("fork")
             elif "forkserver" in mp.get_all_start_methods():
-                from multiprocessing import forkserver
+                from multiprocessing import forkserver, resource_tracker
 
                 self._ctx = mp.get_context("forkserver")
                 self._ctx.set_forkserver_preload(["pipeline.run.fork_server", *self.preload])
-                with _hangup_blocked():
+                with _group_signals_blocked():  # the tracker first: starting, it unblocks SIGINT here again
+                    resource_tracker.ensure_running()
+                with _group_signals_blocked():
                     forkserver.ensure_running()
             else:  # pragma: no cover - Windows
                 self._ctx = mp.get_context("spawn")
@@ -227,7 +241,8 @@ class LocalExecutor:
         try:
             fill()
             while pending:
-                done, _ = wait(pending, return_when=FIRST_COMPLETED)
+                done, _ = wait(pending, timeout=POLL_S, return_when=FIRST_COMPLETED)
+                stopping.check()  # a Ctrl-C that landed inside the pool's locks, raised from here
                 finished: list[tuple[Any, Any, BaseException | None]] = []
                 for fut in done:
                     batch = pending.pop(fut)
@@ -242,10 +257,28 @@ class LocalExecutor:
                 yield from finished
             while broken and todo:  # never started: the runner reports each as failed
                 yield todo.popleft(), None, broken[0]
+        except BaseException:  # closed early (the caller's Ctrl-C) or interrupted here
+            _stop_workers(pool)
+            raise
         finally:
             for fut in pending:
                 fut.cancel()
             pool.shutdown(wait=True, cancel_futures=True)
+
+
+def _stop_workers(pool: ProcessPoolExecutor) -> None:
+    """End the workers of a pool whose caller has gone, rather than wait for their batches: the
+    runs in flight would be thrown away, and a log stage's batch of recordings kept a Ctrl-C
+    waiting for seconds. What a worker writes itself goes through a temporary file, which the
+    next command clears away."""
+    terminate = getattr(pool, "terminate_workers", None)  # Python 3.14 on
+    if terminate is not None:
+        terminate()
+        return
+    processes = getattr(pool, "_processes", None) or {}
+    for proc in list(processes.values()):
+        with contextlib.suppress(Exception):
+            proc.terminate()
 
 
 class RunFailed(Exception):
@@ -449,6 +482,7 @@ class DaskExecutor:
                     while_waiting = None
                 with contextlib.suppress(TimeoutError):  # no batch finished: read the queue anyway
                     dask_wait(list(in_flight), timeout=max(self.report_every_s, 0.01), return_when="FIRST_COMPLETED")
+                stopping.check()  # a Ctrl-C that landed inside the client's locks, raised from here
                 finished = [f for f in in_flight if f.done()]
                 for i, result, exc, seconds in itertools.chain.from_iterable(queue.get(batch=True)):
                     if i in done:

@@ -22,6 +22,7 @@ redoes the rest.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import itertools
 import json
@@ -329,20 +330,29 @@ def _run_with(study: Study, out: Outputs, executor: Executor, checkpoints: Check
     todo = _by_instance([spec for spec in study.runs if spec.run_id not in finished])
     reused = len(finished)
     failed: list[tuple[str, str]] = []
-    for (spec, _), rec, exc in executor.run(execute_run, [(s, out) for s in todo]):
-        if exc is not None:
-            failed.append((spec.run_id, f"{type(exc).__name__}: {exc}"))
-            if on_progress:
-                on_progress(spec.run_id, None, False)
-            continue
-        for rel, content in rec.pop("files", {}).items():
-            io.write_bytes(content, out.directory / rel)
-        checkpoints.append(rec)
-        finished.add(spec.run_id)
-        if on_progress:
-            on_progress(spec.run_id, rec["run"], False)
+    with contextlib.closing(executor.run(execute_run, [(s, out) for s in todo])) as results:
+        for item in results:
+            _record(item, out, checkpoints, failed, finished, on_progress)
     runs = build_tables(study, out, finished, checkpoints)
     return StudyOutcome(study, out.directory, runs, reused, len(todo) - len(failed), failed, remade)
+
+
+def _record(item: tuple[Any, Any, BaseException | None], out: Outputs, checkpoints: Checkpoints,
+            failed: list[tuple[str, str]], finished: set[str],
+            on_progress: Callable[[str, dict[str, Any] | None, bool], None] | None) -> None:
+    """One finished run: its files written, its record checkpointed (or its failure noted)."""
+    (spec, _), rec, exc = item
+    if exc is not None:
+        failed.append((spec.run_id, f"{type(exc).__name__}: {exc}"))
+        if on_progress:
+            on_progress(spec.run_id, None, False)
+        return
+    for rel, content in rec.pop("files", {}).items():
+        io.write_bytes(content, out.directory / rel)
+    checkpoints.append(rec)
+    finished.add(spec.run_id)
+    if on_progress:
+        on_progress(spec.run_id, rec["run"], False)
 
 
 def _by_instance(specs: list[RunSpec]) -> list[RunSpec]:

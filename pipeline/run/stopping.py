@@ -7,16 +7,32 @@ it, but multiprocessing's semaphores and temporary directory were left behind wi
 and nobody was told the study resumes. Handled as Ctrl-C is, they unwind the same way; the
 command then exits 128 + the signal's number, the status a shell reports for a command the
 signal killed.
+
+Where the signal lands matters. Python raises a handler's exception wherever the main thread
+is, and one raised inside the standard library's locks and queues (between a lock's acquire and
+the ``try`` that releases it, in a queue's feeder) left a lock held: a Ctrl-C that arrived while
+the pool was handed work could hang the command for ever at exit, joining workers that never
+got their stop. There the handler only notes the signal, and the executors' wait loops, which
+wake every fraction of a second, raise it (``check``) from their own code.
 """
 
 from __future__ import annotations
 
 import contextlib
+import os
 import signal
 import threading
 from collections.abc import Iterator
+from types import FrameType
 
 WHAT = {signal.SIGINT: "interrupted", signal.SIGTERM: "terminated (SIGTERM)", signal.SIGHUP: "hung up (SIGHUP)"}
+
+_STDLIB = os.path.dirname(threading.__file__)
+# where an exception raised from a signal handler can leave a lock held, a queue half fed or a
+# live display's refresh thread waiting: the handler leaves the signal to ``check`` there
+_UNSAFE = tuple(os.path.join(_STDLIB, name) for name in (
+    "threading.py", "queue.py", "selectors.py", "multiprocessing", "concurrent", "logging", "asyncio"))
+_UNSAFE_PACKAGES = (f"{os.sep}rich{os.sep}", f"{os.sep}distributed{os.sep}", f"{os.sep}tornado{os.sep}")
 
 
 class Stop:
@@ -44,6 +60,25 @@ class Stop:
         return 128 + self.signum
 
 
+_active: list[Stop] = []
+
+
+def check() -> None:
+    """Raise the signal the handler noted but left to the code it landed in (see the module's
+    docstring); for loops that wait on a pool, between their waits."""
+    if _active and threading.current_thread() is threading.main_thread():
+        _active[-1].check()
+
+
+def _interruptible(frame: FrameType | None) -> bool:
+    while frame is not None:
+        name = frame.f_code.co_filename
+        if name.startswith(_UNSAFE) or any(p in name for p in _UNSAFE_PACKAGES):
+            return False
+        frame = frame.f_back
+    return True
+
+
 @contextlib.contextmanager
 def stoppable() -> Iterator[Stop]:
     """Turn Ctrl-C, SIGTERM and SIGHUP into a KeyboardInterrupt the command unwinds from; the
@@ -56,9 +91,9 @@ def stoppable() -> Iterator[Stop]:
         yield stop
         return
 
-    def handler(signum: int, frame: object) -> None:
+    def handler(signum: int, frame: FrameType | None) -> None:
         stop.seen.append(signum)
-        if len(stop.seen) == 1:
+        if len(stop.seen) == 1 and _interruptible(frame):
             raise KeyboardInterrupt
         # a repeat while the command unwinds (a second Ctrl-C; a daemon's client going after its
         # SIGTERM) raised inside whatever the clean-up was doing, threading's locks included, and
@@ -70,8 +105,10 @@ def stoppable() -> Iterator[Stop]:
     taken = [sig for sig, default in expected.items() if before[sig] is default]
     for sig in taken:
         signal.signal(sig, handler)
+    _active.append(stop)
     try:
         yield stop
     finally:
+        _active.remove(stop)
         for sig in taken:
             signal.signal(sig, before[sig])
