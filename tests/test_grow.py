@@ -127,3 +127,22 @@ def test_sweep_starts_on_a_study_of_random_instances_takes_its_first_ones(tmp_pa
     r = invoke(*base, "--starts", "4")
     said = " ".join(r.output.split())
     assert r.exit_code == 2 and "has 3 instances a cell and no random starts to draw more of" in said, said
+
+
+def test_tables_that_change_take_the_stale_analysis_with_them(tmp_path, warm):
+    """`--fresh` (or a study that grows) rewrote the tables but kept analysis/: its metrics said
+    6/6 assembled over a runs table of 0/6. The analysis goes, with a note; a resume that
+    simulates nothing keeps it."""
+    d = tmp_path / "s"
+    assert invoke(*SIM, "--goal", "a", "--out", str(d)).exit_code == 0
+    assert invoke("analyse", str(d), "-q").exit_code == 0
+    assert (d / "analysis" / "metrics.json").exists()
+    assert invoke(*SIM, "--goal", "a", "--out", str(d)).exit_code == 0  # nothing new: kept
+    assert (d / "analysis" / "metrics.json").exists()
+    r = invoke(*SIM, "--out", str(d))  # every goal: the tables grow
+    said = " ".join(r.output.split())
+    assert r.exit_code == 0 and f"note: removed {d / 'analysis'}" in said, said
+    assert not (d / "analysis").exists()
+    assert invoke("analyse", str(d), "-q").exit_code == 0
+    r = invoke(*SIM, "--fresh", "--set", "switch_budget=40", "--out", str(d))
+    assert r.exit_code == 0 and not (d / "analysis").exists()

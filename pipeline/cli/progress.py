@@ -51,6 +51,9 @@ def run_with_progress(study: Study, outputs: Outputs, executor: Executor, *, fre
             raise typer.Exit(stop.exit_code) from None
     for run_id, why in result.failed:
         err.print(f"[red]run {run_id} failed:[/] {escape(why)}", highlight=False)
+    if result.stale_analysis is not None:  # even with -q: files the user may have had open are gone
+        err.print(f"note: removed {result.stale_analysis}: it described this directory's tables before these runs; "
+                  f"run `disk-assembly analyse {result.directory}` again", highlight=False, soft_wrap=True)
     if result.remade:  # even with -q: runs of a finished study were simulated again, and why
         shown = ", ".join(result.remade[:10]) + (f" and {len(result.remade) - 10} more" if len(result.remade) > 10 else "")
         err.print(f"note: {len(result.remade)} finished runs simulated again, as their states table or recording "

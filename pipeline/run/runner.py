@@ -83,6 +83,22 @@ class StudyOutcome:
     computed: int
     failed: list[tuple[str, str]] = field(default_factory=list)
     remade: list[str] = field(default_factory=list)  # finished runs simulated again: a per-run file was not whole
+    stale_analysis: Path | None = None  # removed: `analyse` had described the tables before these runs
+
+
+ANALYSIS_DIR = "analysis"  # where `analyse` writes by default (pipeline.analysis.report), inside the study's directory
+
+
+def _drop_stale_analysis(d: Path) -> Path | None:
+    """Remove the study directory's ``analysis/`` once its tables have changed: --fresh kept the
+    discarded study's summary, metrics and figures (6/6 assembled over a table of 0/6), and a
+    study that grew kept those of its smaller self. Only a directory ``analyse`` wrote (it has
+    its metrics.json) is removed."""
+    target = d / ANALYSIS_DIR
+    if not (target / "metrics.json").is_file():
+        return None
+    shutil.rmtree(target)
+    return target
 
 
 WARMED: set[tuple[str, str, str]] = set()  # the (method, policy, variant) this process has warmed up
@@ -334,7 +350,9 @@ def _run_with(study: Study, out: Outputs, executor: Executor, checkpoints: Check
         for item in results:
             _record(item, out, checkpoints, failed, finished, on_progress)
     runs = build_tables(study, out, finished, checkpoints)
-    return StudyOutcome(study, out.directory, runs, reused, len(todo) - len(failed), failed, remade)
+    computed = len(todo) - len(failed)
+    stale = _drop_stale_analysis(out.directory) if computed else None
+    return StudyOutcome(study, out.directory, runs, reused, computed, failed, remade, stale)
 
 
 def _record(item: tuple[Any, Any, BaseException | None], out: Outputs, checkpoints: Checkpoints,
