@@ -61,6 +61,15 @@ def test_serve_refuses_stale_recordings(study, tmp_path):
     assert len(r.stderr.strip().splitlines()) == 1
 
 
+def test_serve_refuses_a_study_with_a_recording_missing(study, tmp_path):
+    """A deleted recording left its run out of the catalog without a word (5 segments for 6 runs)."""
+    d = tmp_path / "s"
+    shutil.copytree(study, d)
+    (d / "recordings" / "a-01.rrd").unlink()
+    r = runner.invoke(app, ["serve", str(d), "--port", "0"])
+    assert r.exit_code == 2 and "a-01.rrd: missing" in r.stderr and f"disk-assembly log {d}" in r.stderr, r.output
+
+
 def test_serve_names_a_bind_address_it_cannot_use(study):
     r = runner.invoke(app, ["serve", str(study), "--bind", "nohost.invalid", "--port", "0"])
     assert r.exit_code == 2 and r.stderr.startswith("error: --bind nohost.invalid:"), r.output

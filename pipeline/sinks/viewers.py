@@ -324,6 +324,13 @@ def check_study_recordings(study_dir: Path) -> list[Path]:
     paths = sorted((study_dir / "recordings").glob("*.rrd"))
     if not paths:
         raise InputError(f"{study_dir}: no recordings (make them with `disk-assembly log {study_dir}`)")
+    have = {p.stem for p in paths}
+    # the study's runs, not the files there: a deleted recording left its run out of the catalog unsaid
+    missing = [r for r in io.read_table(study_dir / "runs.parquet")["run_id"].astype(str) if r not in have]
+    if missing:
+        more = f" (and {len(missing) - 1} more)" if len(missing) > 1 else ""
+        raise InputError(f"{study_dir / 'recordings' / (missing[0] + '.rrd')}: missing{more}; make them with "
+                         f"`disk-assembly log {study_dir}`")
     stale = stale_recordings(study_dir)
     if stale:
         rid, why = stale[0]
