@@ -61,7 +61,8 @@ def test_options_that_would_be_ignored_are_refused(tmp_path):
                        (["simulate", "--shared-dir"], "--shared-dir: only with --executor dask --scheduler"),
                        (["simulate", "-e", "dask", "--scheduler", "tcp://127.0.0.1:1", "-j", "2"], "--jobs: not with"),
                        (["simulate", "--batch", "3"], "--batch: only with --executor dask"),
-                       (["simulate", "--problem", str(problem), "--study", "hard"], "--problem and --study")):
+                       (["simulate", "--problem", str(problem), "--study", "hard"], "--problem and --study"),
+                       (["simulate", "--run", "a-07", "--goal", "f"], "--run a-07: a run of study paper, but not one")):
         r = cli(*args, "--out", out)
         assert r.returncode == 2 and r.stderr.startswith(f"error: {said}"), (args, r.stderr)
     assert not (tmp_path / "x").exists()

@@ -110,6 +110,12 @@ def simulate(
         raise InputError("--problem and --study: the problem file is the study; give one of them")
     st = problem_study(problem, changes) if problem else load_study(study or "paper", changes)
     _note_starts(st, starts)
+    if run_ids and (goals or starts is not None):  # a run of the study that the other options leave out
+        st.select(run_ids=run_ids)  # names a run the study lacks, if one is
+        chosen = {r.run_id for r in st.select(goals=goals, max_starts=starts).runs}
+        out_of = [r for r in run_ids if r not in chosen]
+        if out_of:
+            raise InputError(f"--run {out_of[0]}: a run of study {st.name}, but not one --goal/--starts select")
     st = st.select(run_ids=run_ids, goals=goals, max_starts=starts)
     if not st.runs:
         raise InputError("no runs selected")

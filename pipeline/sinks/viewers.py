@@ -207,8 +207,11 @@ def replay_hint(study_dir: Path, run_ids: list[str], then: str) -> str:
     if all((study_dir / "states" / f"{r}.parquet").exists() for r in run_ids):
         only = "".join(f" --run {r}" for r in run_ids)
         return f"`disk-assembly log {study_dir}{only}`, then `{then}`"
-    return (f"`{then}` once recorded: {study_dir} kept no states, so run the `simulate` or `sweep` "
-            "that wrote it again with --states --record (its runs are simulated again)")
+    none = [r for r in run_ids if not (study_dir / "states" / f"{r}.parquet").exists()]
+    kept_any = (study_dir / "states").is_dir() and any((study_dir / "states").glob("*.parquet"))
+    which = f"{study_dir} has no states table of {', '.join(none)}" if kept_any else f"{study_dir} kept no states"
+    return (f"`{then}` once recorded: {which}, so run the `simulate` or `sweep` that wrote it again with "
+            "--states --record (the runs without them are simulated again)")
 
 
 def resolve_recording(target: Path, run_id: str | None = None, *, fresh: bool = True) -> Path:
