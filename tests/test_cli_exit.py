@@ -78,3 +78,16 @@ def test_with_a_shared_dir_the_workers_get_an_absolute_out(tmp_path):
     assert output_directory(rel, "dask", "tcp://h:8786", False) == rel  # the client writes: as given
     assert output_directory(rel, "dask", None, False) == rel
     assert output_directory(rel, "local", None, False) == rel
+
+
+def test_output_cut_off_by_its_reader_keeps_the_commands_status(tmp_path):
+    """`simulate ... | head -1` exited 1 (rich's broken-pipe exit) after every table was written."""
+    out = tmp_path / "s"
+    proc = subprocess.Popen([sys.executable, "-m", "pipeline", "simulate", "--study", "smoke", "--no-record",
+                             "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    assert proc.stdout is not None
+    proc.stdout.readline()
+    proc.stdout.close()  # as `head -1` does after its line
+    _, stderr = proc.communicate(timeout=120)
+    assert proc.returncode == 0, stderr
+    assert (out / "runs.parquet").exists()

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import errno
 import functools
+import os
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -15,8 +16,22 @@ from rich.markup import escape
 
 from pipeline.errors import InputError
 
-err = Console(stderr=True)
-out = Console()
+
+class _Console(Console):
+    def on_broken_pipe(self) -> None:
+        """Output cut off by its reader (``| head``): the rest goes nowhere, and the command ends
+        with its own status. Rich exited 1 there, after the study's tables were all written."""
+        try:
+            fd = self.file.fileno()
+        except (AttributeError, OSError, ValueError):  # not a file descriptor's stream: nothing to redirect
+            return
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, fd)
+        os.close(devnull)
+
+
+err = _Console(stderr=True)
+out = _Console()
 
 
 def bind_consoles() -> None:
