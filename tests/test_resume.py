@@ -221,6 +221,13 @@ def test_a_killed_command_takes_its_pool_with_it(tmp_path):
     finish(out)  # and the study resumes
 
 
+def _signals_at_their_defaults() -> None:
+    """In the child: a test run under ``nohup`` (or as a script's background job) passes SIGHUP (or
+    SIGINT) on ignored, and the command, rightly, keeps ignoring it."""
+    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+        signal.signal(sig, signal.SIG_DFL)
+
+
 @pytest.mark.skipif(not Path("/proc").is_dir() or not hasattr(os, "pidfd_open"), reason="Linux only")
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM, signal.SIGHUP])
 def test_a_job_ended_by_its_scheduler_or_terminal_cleans_up(tmp_path, reference, sig):
@@ -234,7 +241,7 @@ def test_a_job_ended_by_its_scheduler_or_terminal_cleans_up(tmp_path, reference,
     cmd = [sys.executable, *ARGS[:-3], "--jobs", "2", "-q", "--out", str(out)]
     env = {**os.environ, "TMPDIR": str(scratch), "PYTHONUNBUFFERED": "1"}
     proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-                            start_new_session=True)
+                            start_new_session=True, preexec_fn=_signals_at_their_defaults)
     wait_for_checkpoints(out, 3, proc)
     pool = _descendants(proc.pid)
     os.killpg(proc.pid, sig)
