@@ -230,6 +230,19 @@ def test_wilson_interval_and_per_goal_keep_working():
     assert list(pg["goal"]) == ["a", "b", "c", "d"] and list(pg["npl_mean"]) == [5.0, 10.0, 15.0, 20.0]
 
 
+def test_wilson_interval_quantile_is_scipys_to_the_last_bit():
+    """The 95 % quantile is a constant (summarising a study must not import scipy.stats); it must
+    be scipy's own, bit for bit, so that summary tables do not change by a rounding error."""
+    from scipy import stats
+
+    for confidence in (0.95, 0.9):
+        z = float(stats.norm.ppf(0.5 + confidence / 2))
+        p, n = 7 / 25, 25
+        centre = (p + z**2 / (2 * n)) / (1 + z**2 / n)
+        half = z * math.sqrt(p * (1 - p) / n + z**2 / (4 * n**2)) / (1 + z**2 / n)
+        assert summary.wilson_interval(7, 25, confidence) == (centre - half, centre + half)
+
+
 def synthetic_runs(value, goals=("a", "b", "c", "d"), starts=8, n_parts=6, success=True) -> pd.DataFrame:
     """Runs whose metrics are ``value(difficulty rank, start)``; goal a is the easiest."""
     rows = []

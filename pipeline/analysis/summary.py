@@ -17,7 +17,6 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pandas as pd
-from scipy import stats
 
 from pipeline.trajectory import TERMINATIONS
 
@@ -37,13 +36,21 @@ LABELS = {
 # switch events that are local failures the automaton recovers from (a failed mate, a move
 # that achieved nothing); their counts per run say how hard the scheme had to work
 EVENT_FAILURES = ("mate_blocked", "move_no_progress")
+# scipy.stats.norm.ppf(0.975), as scipy computes it: importing scipy.stats is 0.3-0.5 s, the
+# larger part of `simulate`'s summary of a short study, which needs only this quantile
+_Z = {0.95: 1.959963984540054}
 
 
 def wilson_interval(successes: int, n: int, confidence: float = 0.95) -> tuple[float, float]:
     """Wilson score interval for a success rate: sound at 0 % and 100 %, unlike the normal one."""
     if n == 0:
         return (np.nan, np.nan)
-    z = stats.norm.ppf(0.5 + confidence / 2)
+    if confidence in _Z:
+        z = _Z[confidence]
+    else:
+        from scipy import stats
+
+        z = float(stats.norm.ppf(0.5 + confidence / 2))
     p = successes / n
     denom = 1 + z**2 / n
     centre = (p + z**2 / (2 * n)) / denom
@@ -166,6 +173,8 @@ def trend(runs: pd.DataFrame, metric: str) -> dict[str, Any]:
     difficulty rank and the metric over all runs (the Jonckheere-Terpstra test for ordered
     groups). Spearman's rho over all runs is reported as the descriptive effect size.
     """
+    from scipy import stats
+
     runs = with_derived(runs) if metric in ("switches_per_part", "failure") else runs
     order = difficulty_order(runs)
     rank = runs["goal"].astype(str).map({g: i for i, g in enumerate(order)})
