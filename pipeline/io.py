@@ -1,4 +1,4 @@
-"""Files: atomic writes, partial-file cleanup and table reading, for every writer in the package.
+"""Files: atomic writes, partial-file cleanup, table reading and input-file parsing, for the whole package.
 
 Every output is written under a temporary name beside its target (``.NAME.XXXX.tmp``) and
 renamed when whole, so a reader never sees a half-written file under its final name and a
@@ -9,11 +9,14 @@ would give (``mkstemp`` makes it owner-only).
 from __future__ import annotations
 
 import contextlib
+import functools
+import json
 import os
+import re
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from pipeline.errors import InputError
 
@@ -153,3 +156,79 @@ def no_tables(directory: Path) -> InputError:
         return InputError(f"{directory}: its study has not finished (no runs.parquet yet); run the `simulate` or "
                           "`sweep` command that started it again to finish it")
     return InputError(f"{directory}: not a study directory (no runs.parquet; run `disk-assembly simulate` first)")
+
+
+def read_structured(path: Path) -> Any:
+    """Parse a YAML or JSON input file (a study, a sweep, a problem), every failure a one-line InputError.
+
+    Stricter than PyYAML and json in two ways a user would otherwise never see: a key given
+    twice in one mapping is refused (both parsers keep the last one silently, so a study
+    file's second ``k3:`` quietly replaced its first), and YAML floats in exponent form
+    without a dot or a sign (``1e-9``, ``2.4e1``), which YAML 1.1 reads as strings, are numbers, as
+    in YAML 1.2.
+    """
+    if not path.exists():
+        raise InputError(f"{path}: no such file")
+    if not path.is_file():
+        raise InputError(f"{path}: not a file")
+    try:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise InputError(f"{path}: cannot read ({exc})") from None
+    if path.suffix.lower() == ".json":
+        try:
+            return json.loads(text, object_pairs_hook=_json_object(path))
+        except json.JSONDecodeError as exc:
+            raise InputError(f"{path}: not valid JSON ({str(exc).splitlines()[0]})") from None
+    import yaml
+
+    try:
+        return yaml.load(text, Loader=_strict_loader())  # noqa: S506 - a SafeLoader subclass
+    except yaml.YAMLError as exc:
+        first = str(exc).strip().splitlines()[0]
+        raise InputError(f"{path}: not valid {path.suffix.lstrip('.').upper() or 'YAML'} ({first})") from None
+    except _DuplicateKey as exc:
+        raise InputError(f"{path}: {exc}") from None
+
+
+class _DuplicateKey(Exception):
+    pass
+
+
+def _json_object(path: Path) -> Any:
+    def build(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
+        out: dict[str, Any] = {}
+        for key, value in pairs:
+            if key in out:
+                raise InputError(f"{path}: key {key!r} is given twice in one object; give it once")
+            out[key] = value
+        return out
+
+    return build
+
+
+@functools.cache
+def _strict_loader() -> type:
+    import yaml
+
+    class StrictLoader(yaml.SafeLoader):
+        def construct_mapping(self, node: Any, deep: bool = False) -> dict[Any, Any]:
+            seen: dict[Any, Any] = {}
+            for key_node, _ in node.value:
+                key = self.construct_object(key_node, deep=deep)
+                try:
+                    hash(key)
+                except TypeError:
+                    continue  # SafeLoader's own error follows
+                if key in seen:
+                    line = key_node.start_mark.line + 1
+                    raise _DuplicateKey(f"key {key!r} is given twice in one mapping (lines {seen[key]} and {line}); "
+                                        "give it once")
+                seen[key] = key_node.start_mark.line + 1
+            return super().construct_mapping(node, deep=deep)
+
+    # YAML 1.2's floats with an exponent that has no dot or no sign (1e-9, 2.4e1): PyYAML (YAML 1.1) reads strings
+    StrictLoader.add_implicit_resolver(
+        "tag:yaml.org,2002:float", re.compile(r"^[-+]?(?:[0-9][0-9_]*(?:\.[0-9_]*)?|\.[0-9_]+)[eE][-+]?[0-9]+$"),
+        list("-+.0123456789"))
+    return StrictLoader

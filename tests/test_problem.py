@@ -171,3 +171,36 @@ def test_a_tolerance_as_large_as_a_disk_is_an_input_error():
         with pytest.raises(InputError, match=rf"params.{key}: must be smaller than the smallest disk's radius \(2.5\)"):
             dataclasses.replace(spec, params=spec.params.replace(**{key: 2.5}))
         dataclasses.replace(spec, params=spec.params.replace(**{key: 2.4}))  # below it: accepted
+
+
+@pytest.mark.parametrize("name", ["p.yaml", "p.json"])
+def test_a_key_given_twice_is_refused_not_silently_the_last(tmp_path, name):
+    """YAML and JSON parsers keep the last of two equal keys: a file's second `k3` replaced its first unseen."""
+    text = json.dumps(GOOD) if name.endswith(".json") else yaml.safe_dump(GOOD)
+    text = text.replace('"k3": 24', '"k3": 24, "k3": 48') if name.endswith(".json") else text.replace(
+        "  k3: 24\n", "  k3: 24\n  k3: 48\n")
+    assert text.count("k3") == 2
+    path = tmp_path / name
+    path.write_text(text)
+    r = runner.invoke(app, ["simulate", "--problem", str(path), "--out", str(tmp_path / "out")])
+    assert r.exit_code == 2, r.output
+    assert "'k3' is given twice" in r.stderr and str(path) in r.stderr and len(r.stderr.strip().splitlines()) == 1
+    if name.endswith(".yaml"):
+        assert "lines" in r.stderr  # where the two are
+    assert not (tmp_path / "out").exists()
+
+
+def test_yaml_exponent_floats_without_a_dot_are_numbers(tmp_path):
+    """PyYAML (YAML 1.1) reads 1e-9 as the string '1e-9', and the parameter check then refused
+    a number; YAML 1.2 and every other tool read a float."""
+    from pipeline.io import read_structured
+
+    path = tmp_path / "v.yaml"
+    path.write_text("a: 1e-9\nb: 2E3\nc: -1e+2\nd: 1.5e-3\ne: '1e-9'\nf: 1e9x\ng: 12\nh: e5\ni: 2.4e1\nj: .5e1\n")
+    got = read_structured(path)
+    assert got == {"a": 1e-9, "b": 2000.0, "c": -100.0, "d": 1.5e-3, "e": "1e-9", "f": "1e9x", "g": 12, "h": "e5",
+                   "i": 24.0, "j": 5.0}
+    assert [type(got[k]) for k in "abcg"] == [float, float, float, int]
+    prob_path = tmp_path / "p.yaml"
+    prob_path.write_text(yaml.safe_dump(GOOD).replace("  k3: 24\n", "  k3: 2.4e1\n  goal_tol: 1e-2\n"))
+    assert load_problem(prob_path)[1] == {"k3": 24.0, "goal_tol": 0.01, "switch_budget": 40}

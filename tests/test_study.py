@@ -210,3 +210,60 @@ def test_a_study_naming_two_runs_alike_is_refused_before_anything_is_written(tmp
     with pytest.raises(InputError, match="two runs are named n04-d0.35-00"):
         run_study(load_study(str(f)), Outputs(tmp_path / "out", states=False, record=False))
     assert not (tmp_path / "out").exists()
+
+
+# ----------------------------------------------------------------- what the code fingerprint covers
+
+
+def _pipeline_imports(path) -> set[str]:
+    """The pipeline modules a source file imports anywhere (module level or inside functions)."""
+    import ast
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    out: set[str] = set()
+    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+        names: list[str] = []
+        if isinstance(node, ast.Import):
+            names = [a.name for a in node.names]
+        elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+            names = [node.module, *(f"{node.module}.{a.name}" for a in node.names)]
+        for name in names:
+            if name.split(".")[0] == "pipeline":
+                rel = Path(*name.split("."))
+                if (root / rel).with_suffix(".py").is_file():
+                    out.add(str(rel.with_suffix(".py")))
+    return out
+
+
+def test_code_fingerprint_covers_every_module_that_computes_a_run_or_its_rows():
+    """Finished runs are reused under the same code fingerprint: a module that computes results but
+    is left out of it would let a study mix runs of old and new code. What the hashed modules import
+    must be hashed too, but for the modules that build studies (their output, every run's problem,
+    parameters, seed and layout, is in the study's resolved form) and the error and file helpers."""
+    from pathlib import Path
+
+    from pipeline.model.study import RESULT_CODE, result_code_files
+
+    root = Path(__file__).resolve().parents[1]
+    hashed = {str(f.relative_to(root)) for f in result_code_files()}
+    assert {"pipeline/engine/kernels.py", "pipeline/baseline/planner.py", "pipeline/solve.py",
+            "pipeline/sinks/tables.py", "pipeline/trajectory.py"} <= hashed
+    assert len(hashed) >= len(RESULT_CODE) and "pipeline/model/study.py" not in hashed
+    builds_studies = {"pipeline/model/study.py", "pipeline/model/sweep.py", "pipeline/model/paper.py",
+                      "pipeline/errors.py", "pipeline/io.py"}
+    missing = {f"{name} (imported by {f})" for f in sorted(hashed) for name in _pipeline_imports(root / f)
+               if name not in hashed | builds_studies}
+    assert not missing, f"not in RESULT_CODE: {sorted(missing)}"
+
+
+def test_the_resolved_study_holds_every_field_of_a_run():
+    """The fingerprint leaves the study-building code out because the resolved study holds all it
+    decides: a RunSpec field missing from it could change unseen."""
+    from pipeline.model.study import RunSpec
+
+    st = load_study("smoke")
+    run = st.resolved()["runs"][0]
+    fields = {f.name for f in dataclasses.fields(RunSpec)} - {"study"}  # the study's name: resolved["name"]
+    assert fields <= set(run), fields - set(run)
+    assert st.resolved()["name"] == st.name

@@ -16,7 +16,6 @@ A goal that is valid but unreachable is not an input error: the run ends at a fi
 
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -25,6 +24,7 @@ from typing import Any
 import numpy as np
 
 from pipeline.errors import InputError
+from pipeline.io import read_structured
 from pipeline.model.params import Params
 
 _TOP_KEYS = {"name", "workspace", "robot", "parts", "params"}
@@ -215,27 +215,6 @@ def problem_from_mapping(data: Any, default_name: str = "problem") -> tuple[Prob
         name=name,
     )
     return prob, params
-
-
-def read_structured(path: Path) -> Any:
-    """Parse a YAML or JSON file, turning every failure into a one-line InputError."""
-    import yaml
-
-    if not path.exists():
-        raise InputError(f"{path}: no such file")
-    if not path.is_file():
-        raise InputError(f"{path}: not a file")
-    try:
-        text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise InputError(f"{path}: cannot read ({exc})") from None
-    try:
-        if path.suffix.lower() == ".json":
-            return json.loads(text)
-        return yaml.safe_load(text)
-    except (json.JSONDecodeError, yaml.YAMLError) as exc:
-        first = str(exc).strip().splitlines()[0]
-        raise InputError(f"{path}: not valid {path.suffix.lstrip('.').upper() or 'YAML'} ({first})") from None
 
 
 def load_problem(path: Path) -> tuple[Problem, dict[str, Any]]:

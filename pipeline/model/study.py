@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 
 from pipeline.errors import InputError
+from pipeline.io import read_structured
 from pipeline.model import paper
 from pipeline.model.params import Params
 from pipeline.model.problem import (
@@ -29,7 +30,6 @@ from pipeline.model.problem import (
     check_name,
     problem_from_mapping,
     problem_to_mapping,
-    read_structured,
 )
 
 _STUDY_KEYS = {"name", "description", "workspace", "robot", "radii", "goals", "starts", "params"}
@@ -105,8 +105,8 @@ class Study:
             "spec": self.spec,
             "params": self.params.as_dict(),
             "runs": [
-                {"run_id": r.run_id, "goal": r.goal, "config": r.config, "seed": r.seed,
-                 "point": r.point, "params": r.params.as_dict() if r.params != self.params else None,
+                {"run_id": r.run_id, "goal": r.goal, "config": r.config, "seed": r.seed, "point": r.point,
+                 "layout": r.layout, "params": r.params.as_dict() if r.params != self.params else None,
                  "problem": problem_to_mapping(r.problem)}
                 for r in self.runs
             ],
@@ -133,15 +133,29 @@ class Study:
         return Study(self.name, self.description, self.params, tuple(runs), self.spec)
 
 
+# The code a run's results and rows depend on, given its problem and parameters: what computes
+# the run (the engine, the planner, the method dispatch, the metrics) and what turns it into rows
+# (the tables, the instance measures of generator.py and feasibility.py). Not here, and free to
+# change without making finished runs "other code": what builds a study's runs (this module,
+# sweep.py, paper.py's starts), whose every output (each run's problem, parameters, seed, layout)
+# is in the study's resolved form, and so in its fingerprint; the CLI; the sinks' files, which
+# ``log`` rewrites. tests/test_study.py checks that everything these modules import is here too.
+RESULT_CODE = ("engine/*.py", "baseline/*.py", "solve.py", "trajectory.py", "model/params.py", "model/policies.py",
+               "model/problem.py", "model/feasibility.py", "model/generator.py", "sinks/tables.py")
+
+
+def result_code_files() -> list[Path]:
+    root = Path(__file__).resolve().parents[1]
+    return [f for pattern in RESULT_CODE for f in sorted(root.glob(pattern))]
+
+
 @functools.cache
 def code_fingerprint() -> str:
-    """Hash of the source of every module that computes results (engine, baseline, model, the
-    trajectory metrics and the method dispatch)."""
+    """Hash of the source of every module that computes results (``RESULT_CODE``)."""
     root = Path(__file__).resolve().parents[1]
     h = hashlib.sha256()
-    files = [f for sub in ("engine", "baseline", "model") for f in sorted((root / sub).glob("*.py"))]
-    for f in [*files, root / "trajectory.py", root / "solve.py"]:
-        h.update(f.name.encode())
+    for f in result_code_files():
+        h.update(str(f.relative_to(root)).encode())
         h.update(f.read_bytes())
     return h.hexdigest()[:16]
 

@@ -23,8 +23,9 @@ from pathlib import Path
 from typing import Any
 
 from pipeline.errors import InputError
+from pipeline.io import read_structured
 from pipeline.model.params import Params, parse_override
-from pipeline.model.problem import _mapping, check_name, read_structured
+from pipeline.model.problem import _mapping, check_name
 from pipeline.model.study import RunSpec, Study, load_study
 
 

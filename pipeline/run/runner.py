@@ -194,7 +194,7 @@ def _why_not_grown(old: dict[str, Any], resolved: dict[str, Any], study: Study) 
     from pipeline.model.study import code_fingerprint
 
     if "runs" not in old or old.get("code") != code_fingerprint():
-        return "its runs were simulated by other code (the engine, model or planner changed since)"
+        return "its runs were simulated by other code (the engine, planner or tables changed since)"
     if old.get("name") != study.name:
         return f"it holds the study {old.get('name')!r}, and this is {study.name!r}"
     theirs = _effective_runs(json.loads(json.dumps(resolved)))  # the same JSON types as the file's
