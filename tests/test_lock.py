@@ -81,3 +81,54 @@ def test_lock_of_a_killed_process_is_taken_over(tmp_path):
     proc = subprocess.run([*SIMULATE, "--out", str(d), "--run", "a-00"], capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr
     assert len(pd.read_parquet(d / "runs.parquet")) == 1
+
+
+def test_a_writer_that_fails_before_writing_leaves_the_directory_as_it_was(tmp_path):
+    """Refused or failed before writing anything: no lock file among a user's files, no new empty directory.
+    A directory it wrote to, or whose lock file was there already, keeps its lock file."""
+    import pytest
+
+    from pipeline.run.lock import writer_lock
+
+    new = tmp_path / "new" / "study"
+    with pytest.raises(KeyError), writer_lock(new):
+        raise KeyError("refused")
+    assert not new.exists() and (tmp_path / "new").is_dir()
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "notes.txt").write_text("x")
+    with pytest.raises(KeyboardInterrupt), writer_lock(mine):
+        raise KeyboardInterrupt
+    assert [p.name for p in mine.iterdir()] == ["notes.txt"]
+    with pytest.raises(KeyError), writer_lock(mine):
+        (mine / ".checkpoints").mkdir()
+        raise KeyError("after writing")
+    assert (mine / LOCK_NAME).exists()
+    with pytest.raises(KeyError), writer_lock(mine):  # the lock file was there before this writer
+        raise KeyError("refused")
+    assert (mine / LOCK_NAME).exists()
+    with writer_lock(new):
+        pass
+    assert [p.name for p in new.iterdir()] == [LOCK_NAME]  # a writer that finished keeps it
+
+
+def test_a_writer_whose_lock_file_is_removed_meanwhile_locks_the_new_one(tmp_path, monkeypatch):
+    """A writer that failed removes the lock file it made while it still holds it; another writer that
+    had opened that file then locks a file no longer there, and must try again rather than write unlocked."""
+    import fcntl
+
+    from pipeline.run import lock
+
+    d = tmp_path / "study"
+    d.mkdir()
+    real_flock, calls = fcntl.flock, []
+
+    def flock(fd, op):  # the first attempt's file goes away just after this writer locked it
+        real_flock(fd, op)
+        calls.append(os.fstat(fd).st_ino)
+        if len(calls) == 1:
+            (d / LOCK_NAME).unlink()
+
+    monkeypatch.setattr(lock.fcntl, "flock", flock)
+    with lock.writer_lock(d):
+        assert len(calls) == 2 and os.stat(d / LOCK_NAME).st_ino == calls[1]

@@ -128,6 +128,7 @@ def test_a_study_leaves_what_it_did_not_write_alone(tmp_path, warm):
     r = CliRunner().invoke(app, [*args, "--fresh"])
     assert r.exit_code == 2 and "not a study directory" in r.stderr, r.output
     assert (project / "recordings" / "mine.rrd").exists()
+    assert sorted(p.name for p in project.iterdir()) == ["notes", "recordings"]  # no .writer.lock left either
     r = CliRunner().invoke(app, args)
     assert r.exit_code == 0, r.output
     assert (project / "notes" / "deep" / ".draft.tmp").exists() and (project / "runs.parquet").exists()
