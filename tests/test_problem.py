@@ -168,9 +168,13 @@ def test_a_tolerance_as_large_as_a_disk_is_an_input_error():
     study = load_study("smoke")
     spec = study.runs[0]
     for key in ("goal_tol", "mate_tol"):
-        with pytest.raises(InputError, match=rf"params.{key}: must be smaller than the smallest disk's radius \(2.5\)"):
+        with pytest.raises(InputError, match=rf"params.{key}: must be smaller than every disk's radius, and part0's "
+                                             r"is 2.5 in "):
             dataclasses.replace(spec, params=spec.params.replace(**{key: 2.5}))
         dataclasses.replace(spec, params=spec.params.replace(**{key: 2.4}))  # below it: accepted
+    small_robot = dataclasses.replace(spec.problem, robot_radius=1.5)
+    with pytest.raises(InputError, match=r"params.mate_tol: .*and the robot's is 1.5 in "):
+        dataclasses.replace(spec, problem=small_robot, params=spec.params.replace(mate_tol=2.0))
 
 
 @pytest.mark.parametrize("name", ["p.yaml", "p.json"])

@@ -39,13 +39,16 @@ def check_tolerances(problem: Problem, params: Params) -> None:
     """The distance tolerances must be small beside the disks: ``goal_tol=1e300`` counted every
     part as placed at step 0, and ``mate_tol=10`` towed a part from 10 units away. Params alone
     can only check that they are positive; the bound needs the problem's radii."""
-    smallest = float(min(problem.robot_radius, float(problem.radii.min()))) if problem.n_parts else problem.robot_radius
+    smallest, disk = problem.robot_radius, "the robot's"
+    if problem.n_parts and float(problem.radii.min()) < smallest:
+        i = int(problem.radii.argmin())
+        smallest, disk = float(problem.radii[i]), f"part{i}'s"  # named as in the bodies table
     for name, what in (("goal_tol", "a part that far from its goal would count as placed"),
                        ("mate_tol", "the robot would tow a part from that far away")):
         value = getattr(params, name)
         if value >= smallest:
-            raise InputError(f"params.{name}: must be smaller than the smallest disk's radius ({smallest:g}) of "
-                             f"{problem.name}, got {value!r} ({what})")
+            raise InputError(f"params.{name}: must be smaller than every disk's radius, and {disk} is {smallest:g} "
+                             f"in {problem.name}; got {value!r} ({what})")
 
 
 @dataclass(frozen=True, eq=False)
