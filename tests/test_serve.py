@@ -88,3 +88,49 @@ def test_serve_command_prints_the_address_and_listens_on_localhost(study):
         proc.terminate()
         stdout, _ = proc.communicate(timeout=30)
     assert f"rerun+http://127.0.0.1:{port}" in stdout
+
+
+def _damage(path, how: str) -> None:
+    data = path.read_bytes()
+    if how == "flipped":  # the ends kept (its framing looks whole), bytes in the middle garbled
+        mid = len(data) // 2
+        path.write_bytes(data[:mid] + bytes(b ^ 0x5A for b in data[mid:mid + 2000]) + data[mid + 2000:])
+    elif how == "truncated":
+        path.write_bytes(data[: len(data) // 2])
+    else:
+        path.write_bytes(b"")
+
+
+@pytest.mark.parametrize("how", ["flipped", "truncated", "empty"])
+def test_a_damaged_recording_is_one_line_in_serve_view_and_compare(study, tmp_path, how):
+    """Rerun's reader raised a bare RuntimeError (lz4, 'exceeds file size'), printed as a traceback."""
+    d = tmp_path / "s"
+    shutil.copytree(study, d)
+    bad = d / "recordings" / "a-01.rrd"
+    _damage(bad, how)
+    for args in (["serve", str(d), "--port", "0"], ["view", str(d / "a-01"), "--web", "--port", str(free_port())],
+                 ["compare", str(d / "a-00"), str(d / "a-01"), "--out", str(tmp_path / "c.rrd")]):
+        r = runner.invoke(app, args)
+        assert r.exit_code == 2, (args, r.output)
+        assert str(bad) in r.stderr and "Traceback" not in r.output, (args, r.output)
+        assert len(r.stderr.strip().splitlines()) == 1, (args, r.stderr)
+    assert not (tmp_path / "c.rrd").exists()
+    r = runner.invoke(app, ["log", str(d), "--run", "a-01"])  # the hint: rebuilding it mends it
+    assert r.exit_code == 0, r.output
+    r = runner.invoke(app, ["compare", str(d / "a-00"), str(d / "a-01"), "--out", str(tmp_path / "c.rrd")])
+    assert r.exit_code == 0, r.output
+
+
+def test_serve_names_a_leftover_recording_as_one_to_remove(study, tmp_path):
+    """A recording of no run of the tables: `log` never removes it, so 'rebuild with log' sent the user round."""
+    d = tmp_path / "s"
+    shutil.copytree(study, d)
+    shutil.copy(d / "recordings" / "a-00.rrd", d / "recordings" / "zz-01.rrd")
+    r = runner.invoke(app, ["serve", str(d), "--port", "0"])
+    assert r.exit_code == 2 and "zz-01.rrd: not a run of runs.parquet" in r.stderr, r.output
+    assert "delete it" in r.stderr and "disk-assembly log" not in r.stderr
+    r = runner.invoke(app, ["view", str(d / "zz-01"), "--web", "--port", str(free_port())])
+    assert r.exit_code == 2 and "delete it" in r.stderr, r.output
+    (d / "recordings" / "zz-01.rrd").unlink()
+    with viewers.catalog_server(d, port=0):
+        pass

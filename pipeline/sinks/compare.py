@@ -26,7 +26,16 @@ from rerun.chunk import Chunk, RrdReader
 
 from pipeline import io
 from pipeline.errors import InputError
-from pipeline.sinks.recording import APPLICATION_ID, ROBOT, SERIES, SIM_TIME, STEP, file_stream, python_value
+from pipeline.sinks.recording import (
+    APPLICATION_ID,
+    ROBOT,
+    SERIES,
+    SIM_TIME,
+    STEP,
+    file_stream,
+    python_value,
+    unreadable,
+)
 
 ALIGN = ("step", "sim_time", "progress")
 PROGRESS = "progress"
@@ -89,9 +98,12 @@ def _progress(steps: np.ndarray, first: int, last: int) -> np.ndarray:
 def rerooted_chunks(member: Member, root: str, align: str) -> list[Chunk]:
     """The member's recording chunks under ``/root`` (its properties left out); with
     ``align="progress"`` every temporal chunk also gets the ``progress`` timeline."""
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # our recordings have no footer: RrdReader says so
-        chunks = RrdReader(member.path).stream().drop(content="/__properties/**").to_chunks()
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # our recordings have no footer: RrdReader says so
+            chunks = RrdReader(member.path).stream().drop(content="/__properties/**").to_chunks()
+    except Exception as exc:  # noqa: BLE001 - Rerun's reader raises a bare RuntimeError for a damaged file
+        raise unreadable(member.path, exc) from None
     if align == PROGRESS:
         steps = [ch.to_record_batch().column(STEP).to_numpy() for ch in chunks if not ch.is_static]
         first = min(int(s.min()) for s in steps if len(s))

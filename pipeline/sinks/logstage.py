@@ -21,7 +21,15 @@ import pandas as pd
 
 from pipeline import io
 from pipeline.errors import InputError
-from pipeline.sinks.recording import EVENT_FIELDS, LAYOUT, build_recording, python_value, read_source, source_digests
+from pipeline.sinks.recording import (
+    EVENT_FIELDS,
+    LAYOUT,
+    DamagedRecording,
+    build_recording,
+    python_value,
+    read_source,
+    source_digests,
+)
 from pipeline.trajectory import state_columns
 
 _COLUMNS = {
@@ -101,6 +109,10 @@ def log_run(task: LogTask) -> str:
     return task.run_id
 
 
+LEFTOVER = "not a run of runs.parquet"  # a reason of stale_recordings that `log` cannot mend
+LEFTOVER_HINT = "delete it, or move it out of recordings/"
+
+
 def rebuild_hint(study_dir: Path, run_id: str) -> str:
     return f"disk-assembly log {study_dir} --run {run_id}"
 
@@ -113,7 +125,10 @@ def expected_source(task: LogTask) -> dict[str, Any]:
 
 def staleness(path: Path, task: LogTask) -> str | None:
     """Why the recording at ``path`` does not match ``task``'s tables, or None if it does."""
-    have = read_source(path)
+    try:
+        have = read_source(path)
+    except DamagedRecording as exc:
+        return f"it cannot be read ({str(exc).split(' (', 1)[-1].rstrip(')')})"
     if have is None:
         return "it carries no digest of its tables (built by an older version)"
     want = expected_source(task)
@@ -145,7 +160,7 @@ def check_fresh(path: Path) -> None:
     runs = io.read_table(study_dir / "runs.parquet")
     if rid not in set(runs["run_id"].astype(str)):
         raise InputError(f"{path}: stale: run {rid} is not in {study_dir / 'runs.parquet'} (a leftover of other "
-                         f"tables; rebuild the study's recordings with `disk-assembly log {study_dir}`)")
+                         f"tables, which `disk-assembly log` does not remove: {LEFTOVER_HINT})")
     (task,) = plan_log(study_dir, [rid], require_states=False)
     why = staleness(path, task)
     if why is not None:
@@ -171,7 +186,7 @@ def stale_recordings(study_dir: Path) -> list[tuple[str, str]]:
     paths = sorted((study_dir / "recordings").glob("*.rrd"))
     runs = io.read_table(study_dir / "runs.parquet")
     known = set(runs["run_id"].astype(str))
-    stale = [(p.stem, "not a run of runs.parquet") for p in paths if p.stem not in known]
+    stale = [(p.stem, LEFTOVER) for p in paths if p.stem not in known]
     tasks = plan_log(study_dir, [p.stem for p in paths if p.stem in known], require_states=False) if known else []
     for task in tasks:
         why = staleness(task.path, task)

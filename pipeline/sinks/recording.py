@@ -61,6 +61,7 @@ import rerun.blueprint as rrb
 from numba import njit
 
 from pipeline import io
+from pipeline.errors import InputError
 from pipeline.model.params import Params
 from pipeline.model.study import RunSpec
 from pipeline.sinks import tables
@@ -204,16 +205,28 @@ def source_digests(run: Mapping[str, Any], bodies: pd.DataFrame, states: pd.Data
     return out
 
 
+class DamagedRecording(InputError):
+    """A file under a recording's name that Rerun cannot read through (cut off, corrupted, not an RRD)."""
+
+
+def unreadable(path: Path, exc: BaseException) -> DamagedRecording:
+    return DamagedRecording(f"{path}: not a readable Rerun recording ({str(exc).strip().splitlines()[0]})")
+
+
 def read_source(path: Path) -> dict[str, Any] | None:
-    """The ``source`` property of a recording file (None if it has none: built by an older version)."""
+    """The ``source`` property of a recording file (None if it has none: built by an older version).
+    Raises DamagedRecording for a file Rerun's reader fails on (Rerun raises a bare RuntimeError)."""
     from rerun.chunk import RrdReader
 
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        for ch in RrdReader(path).stream().filter(content=f"/__properties/{SOURCE}"):
-            rb = ch.to_record_batch()
-            got = {k: rb.column(k)[0].as_py() for k in ("layout", "runs", "states") if k in rb.schema.names}
-            return {k: v[0] if isinstance(v, list) else v for k, v in got.items()}
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            for ch in RrdReader(path).stream().filter(content=f"/__properties/{SOURCE}"):
+                rb = ch.to_record_batch()
+                got = {k: rb.column(k)[0].as_py() for k in ("layout", "runs", "states") if k in rb.schema.names}
+                return {k: v[0] if isinstance(v, list) else v for k, v in got.items()}
+    except Exception as exc:  # noqa: BLE001 - any reader failure means a damaged file
+        raise unreadable(path, exc) from None
     return None
 
 

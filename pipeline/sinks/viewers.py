@@ -322,7 +322,7 @@ def check_study_recordings(study_dir: Path) -> list[Path]:
     """A study's recordings, all matching its tables (else one line naming how to rebuild them)."""
     if not (study_dir / "runs.parquet").exists():
         raise io.no_tables(study_dir)
-    from pipeline.sinks.logstage import stale_recordings
+    from pipeline.sinks.logstage import LEFTOVER, LEFTOVER_HINT, stale_recordings
 
     paths = sorted((study_dir / "recordings").glob("*.rrd"))
     if not paths:
@@ -335,6 +335,11 @@ def check_study_recordings(study_dir: Path) -> list[Path]:
         raise InputError(f"{study_dir / 'recordings' / (missing[0] + '.rrd')}: missing{more}; make them with "
                          f"`disk-assembly log {study_dir}`")
     stale = stale_recordings(study_dir)
+    leftovers = [rid for rid, why in stale if why == LEFTOVER]
+    if leftovers:  # log rebuilds the study's runs, never removes a file: say what will work
+        more = f" (and {len(leftovers) - 1} more)" if len(leftovers) > 1 else ""
+        raise InputError(f"{study_dir / 'recordings' / (leftovers[0] + '.rrd')}: {LEFTOVER}{more}, a leftover of "
+                         f"other tables: {LEFTOVER_HINT}")
     if stale:
         rid, why = stale[0]
         more = f" (and {len(stale) - 1} more)" if len(stale) > 1 else ""
