@@ -478,6 +478,55 @@ def test_connect_streams_each_run_to_a_viewer(tmp_path, tables, study):
     assert content(tmp_path / "s" / "recordings" / "a-00.rrd") == content(study / "recordings" / "a-00.rrd")
 
 
+def test_a_viewer_that_goes_away_mid_study_is_not_streamed_to_again(tmp_path, monkeypatch):
+    """Closing the viewer window mid-study made every later run wait 5 s in Rerun's shutdown (a
+    150-run study took minutes), with a stream of Rust errors, and the command said nothing."""
+    from pipeline.model.study import load_study
+    from pipeline.run import runner
+
+    monkeypatch.setattr(runner, "LIVE_GONE", set())
+    port = free_port()
+    server = subprocess.Popen([viewers.viewer_executable(), "--bind", "127.0.0.1", "--port", str(port),
+                               "--save", str(tmp_path / "live.rrd")], env=viewers.viewer_env(),
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        wait_listening(port)
+        study = load_study("smoke").select(max_starts=1)
+        done: list[str] = []
+
+        def on_progress(run_id, row, reused):  # the user closes the viewer once the first run is in
+            done.append(run_id)
+            if len(done) == 1:
+                server.kill()
+                server.wait(timeout=30)
+
+        out = runner.Outputs(tmp_path / "s", states=False, record=True, live=viewers.grpc_url(str(port)))
+        outcome = runner.run_study(study, out, on_progress=on_progress)
+    finally:
+        server.kill()
+        server.wait(timeout=30)
+    assert outcome.not_streamed == done[1:] and len(done) == len(study.runs) == 2 and not outcome.failed
+    assert sorted(p.stem for p in (tmp_path / "s" / "recordings").glob("*.rrd")) == sorted(done)
+
+
+def test_simulate_warns_once_of_runs_not_streamed(tmp_path, monkeypatch):
+    from pipeline.run import runner
+
+    monkeypatch.setattr(runner, "LIVE_GONE", set())
+    monkeypatch.setattr(viewers, "viewer_answers", lambda url: False)  # gone right after --connect's check
+    with socket.socket() as listener:
+        listener.bind(("127.0.0.1", 0))
+        listener.listen()
+        port = listener.getsockname()[1]
+        r = cli("simulate", "--study", "smoke", "--starts", 1, "--out", tmp_path / "s", "-q", "-j", 1,
+                "--connect", port, "--no-record")
+    assert r.exit_code == 0, r.output
+    warning = [line for line in r.stderr.splitlines() if "went away" in line]
+    assert len(warning) == 1 and "2 runs simulated after it were not streamed" in warning[0], r.stderr
+    assert "after `disk-assembly log`" in warning[0]
+    assert len(pd.read_parquet(tmp_path / "s" / "runs.parquet")) == 2
+
+
 def test_serve_web_binds_localhost(tables, study):
     port, web = free_port(), free_port()
     proc, url = viewers.start_viewer(web=True, port=port, web_port=web)

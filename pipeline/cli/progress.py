@@ -51,6 +51,12 @@ def run_with_progress(study: Study, outputs: Outputs, executor: Executor, *, fre
             raise typer.Exit(stop.exit_code) from None
     for run_id, why in result.failed:
         err.print(f"[red]run {run_id} failed:[/] {escape(why)}", highlight=False)
+    if result.not_streamed:  # even with -q: the viewer lacks runs the user may be waiting for
+        first = ", ".join(result.not_streamed[:3]) + (" ..." if len(result.not_streamed) > 3 else "")
+        err.print(f"warning: the live viewer at {outputs.live} went away; {len(result.not_streamed)} runs simulated "
+                  f"after it were not streamed to it ({first}). Their tables{' and recordings' if outputs.record else ''} "
+                  f"are whole: open them with `disk-assembly view {outputs.directory}/RUN`"
+                  f"{'' if outputs.record else ' after `disk-assembly log`'}", highlight=False, soft_wrap=True)
     if result.stale_analysis is not None:  # even with -q: files the user may have had open are gone
         err.print(f"note: removed {result.stale_analysis}: it described this directory's tables before these runs; "
                   f"run `disk-assembly analyse {result.directory}` again", highlight=False, soft_wrap=True)

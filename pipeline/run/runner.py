@@ -84,6 +84,7 @@ class StudyOutcome:
     failed: list[tuple[str, str]] = field(default_factory=list)
     remade: list[str] = field(default_factory=list)  # finished runs simulated again: a per-run file was not whole
     stale_analysis: Path | None = None  # removed: `analyse` had described the tables before these runs
+    not_streamed: list[str] = field(default_factory=list)  # runs simulated after the live viewer went away
 
 
 ANALYSIS_DIR = "analysis"  # where `analyse` writes by default (pipeline.analysis.report), inside the study's directory
@@ -141,6 +142,21 @@ def warm_up_runs(runs: Sequence[RunSpec]) -> list[RunSpec]:
     return list(first.values())
 
 
+LIVE_GONE: set[str] = set()  # live viewers this process found gone: no run is streamed to them again
+
+
+def _live(url: str | None) -> str | None:
+    """``url`` if the live viewer there still listens; else None, for this run and every later one."""
+    if url is None or url in LIVE_GONE:
+        return None
+    from pipeline.sinks.viewers import viewer_answers
+
+    if viewer_answers(url):
+        return url
+    LIVE_GONE.add(url)
+    return None
+
+
 def execute_run(task: tuple[RunSpec, Outputs]) -> dict[str, Any]:
     """Simulate one run and write its per-run files; return its rows (small, picklable).
 
@@ -163,17 +179,19 @@ def execute_run(task: tuple[RunSpec, Outputs]) -> dict[str, Any]:
     states = tables.states_frame(spec, res) if out.states else None  # built once, for both files
     if states is not None:
         io.write_parquet(states, out.states_dir / f"{spec.run_id}.parquet")
-    if out.record or out.live:
+    live = _live(out.live)
+    if out.record or live:
         from pipeline.sinks.recording import write_run_recording
 
         path = out.recordings_dir / f"{spec.run_id}.rrd" if out.record else None
-        write_run_recording(spec, res, path, connect=out.live, states=states)
+        write_run_recording(spec, res, path, connect=live, states=states)
     return {
         "run": tables.run_row(spec, res),
         "bodies": tables.bodies_record(spec),
         "events": tables.events_record(spec, res),
         "compute_s": compute_s,
         "cpu_s": cpu_s,
+        **({"not_streamed": True} if out.live and live is None else {}),
     }
 
 
@@ -346,18 +364,20 @@ def _run_with(study: Study, out: Outputs, executor: Executor, checkpoints: Check
     todo = _by_instance([spec for spec in study.runs if spec.run_id not in finished])
     reused = len(finished)
     failed: list[tuple[str, str]] = []
+    not_streamed: list[str] = []
     with contextlib.closing(executor.run(execute_run, [(s, out) for s in todo])) as results:
         for item in results:
-            _record(item, out, checkpoints, failed, finished, on_progress)
+            _record(item, out, checkpoints, failed, finished, on_progress, not_streamed)
     runs = build_tables(study, out, finished, checkpoints)
     computed = len(todo) - len(failed)
     stale = _drop_stale_analysis(out.directory) if computed else None
-    return StudyOutcome(study, out.directory, runs, reused, computed, failed, remade, stale)
+    return StudyOutcome(study, out.directory, runs, reused, computed, failed, remade, stale, not_streamed)
 
 
 def _record(item: tuple[Any, Any, BaseException | None], out: Outputs, checkpoints: Checkpoints,
             failed: list[tuple[str, str]], finished: set[str],
-            on_progress: Callable[[str, dict[str, Any] | None, bool], None] | None) -> None:
+            on_progress: Callable[[str, dict[str, Any] | None, bool], None] | None,
+            not_streamed: list[str] | None = None) -> None:
     """One finished run: its files written, its record checkpointed (or its failure noted)."""
     (spec, _), rec, exc = item
     if exc is not None:
@@ -367,6 +387,8 @@ def _record(item: tuple[Any, Any, BaseException | None], out: Outputs, checkpoin
         return
     for rel, content in rec.pop("files", {}).items():
         io.write_bytes(content, out.directory / rel)
+    if rec.pop("not_streamed", False) and not_streamed is not None:
+        not_streamed.append(spec.run_id)
     checkpoints.append(rec)
     finished.add(spec.run_id)
     if on_progress:

@@ -115,6 +115,12 @@ def _listening(host: str, port: int, timeout: float = 0.5) -> bool:
         return False
 
 
+def viewer_answers(url: str) -> bool:
+    """Whether the viewer at gRPC ``url`` still listens: a run streamed to one that has gone
+    waits 5 s in Rerun's shutdown, so a closed viewer window made every later run 5 s long."""
+    return _listening(*_host_port(url), timeout=0.5)
+
+
 def check_viewer(addr: str) -> str:
     """The gRPC URL for ``--connect ADDR``, after checking something listens there."""
     url = grpc_url(addr)
