@@ -407,6 +407,8 @@ def test_live_options_exclusive_and_checked(tmp_path):
                                               "--out", tmp_path / "x"))
     assert "expected PORT" in one_line_error(cli("simulate", "--study", "smoke", "--connect", "nowhere",
                                                  "--out", tmp_path / "x"))
+    # as typed: rich read ":abc:" as an emoji code and printed a symbol in its place
+    assert "--connect nonsense:abc: expected" in one_line_error(cli("simulate", "--connect", "nonsense:abc"))
     port = free_port()
     assert "nothing listens" in one_line_error(cli("simulate", "--study", "smoke", "--connect", port,
                                                    "--out", tmp_path / "x"))

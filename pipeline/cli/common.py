@@ -37,8 +37,9 @@ out = _Console()
 def bind_consoles() -> None:
     """Fit the consoles to this process's terminal: at import, and again in a command the warm
     daemon runs, whose stdout and stderr are its client's (every module holds these two objects)."""
-    err.__init__(stderr=True)  # type: ignore[misc]
-    out.__init__(width=None if sys.stdout.isatty() else 120)  # type: ignore[misc] # logs, CI: no wrapped tables
+    # no emoji codes: rich turned the ":abc" of `--connect nonsense:abc` in an error message into a symbol
+    err.__init__(stderr=True, emoji=False)  # type: ignore[misc]
+    out.__init__(width=None if sys.stdout.isatty() else 120, emoji=False)  # type: ignore[misc] # logs, CI: no wrap
 
 
 bind_consoles()
