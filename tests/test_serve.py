@@ -134,3 +134,74 @@ def test_serve_names_a_leftover_recording_as_one_to_remove(study, tmp_path):
     (d / "recordings" / "zz-01.rrd").unlink()
     with viewers.catalog_server(d, port=0):
         pass
+
+
+def test_view_web_refuses_a_busy_grpc_port_before_it_starts(study):
+    """It printed the web viewer's URL as if it worked, then the viewer's own 'Address already in use'."""
+    import socket
+
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        r = runner.invoke(app, ["view", str(study / "a-00"), "--web", "--port", str(port),
+                                "--web-port", str(free_port())])
+    assert r.exit_code == 2 and f"--port {port}: already in use" in r.stderr and "web viewer:" not in r.output
+    same = free_port()
+    r = runner.invoke(app, ["view", str(study / "a-00"), "--web", "--port", str(same), "--web-port", str(same)])
+    assert r.exit_code == 2 and "must differ" in r.stderr, r.output
+
+
+def _group_gone(pgid: int, timeout: float = 30.0) -> bool:
+    import os
+
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        try:
+            os.killpg(pgid, 0)
+        except ProcessLookupError:
+            return True
+        time.sleep(0.1)
+    return False
+
+
+@pytest.mark.parametrize("sig", ["SIGTERM", "SIGHUP"])
+@pytest.mark.parametrize("command", ["view", "serve", "simulate"])
+def test_a_served_viewer_ends_with_its_command_on_sigterm_and_sighup(study, tmp_path, command, sig):
+    """The command died of the signal and left the `rerun` web server running (orphaned, holding its
+    port, busy), and view its scratch directory; Ctrl-C alone cleaned up."""
+    import os
+    import signal
+
+    web = free_port()
+    args = {"view": ["view", str(study / "a-00"), "--web", "--port", str(free_port()), "--web-port", str(web)],
+            "serve": ["serve", str(study), "--port", "0", "--web", "--web-port", str(web)],
+            "simulate": ["simulate", "--study", "smoke", "--run", "a-00", "--out", str(tmp_path / "s"), "-q",
+                         "--serve-web", "--port", str(free_port()), "--web-port", str(web)]}[command]
+    scratch = tmp_path / "tmp"
+    scratch.mkdir()
+
+    def defaults() -> None:  # as a shell starts it, whatever this test runner ignores (nohup)
+        for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+            signal.signal(s, signal.SIG_DFL)
+
+    proc = subprocess.Popen([sys.executable, "-m", "pipeline", *args], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True, preexec_fn=defaults,
+                            env={**os.environ, "TMPDIR": str(scratch), "DISK_ASSEMBLY_DAEMON": "off"})
+    try:
+        seen = ""
+        if command == "simulate":  # the serving phase proper, after the study (a signal then was handled)
+            while "still serving" not in seen and proc.poll() is None:
+                seen += proc.stderr.readline()
+        wait_listening(web, timeout=120)
+        time.sleep(1.0)
+        proc.send_signal(getattr(signal, sig))
+        _, stderr = proc.communicate(timeout=60)
+        stderr = seen + stderr
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert proc.returncode == 128 + getattr(signal, sig), stderr
+    assert "Traceback" not in stderr, stderr
+    assert _group_gone(proc.pid), "a child of the command outlived it"
+    assert not [p.name for p in scratch.iterdir() if p.name.startswith("disk-assembly-view-")]

@@ -33,6 +33,9 @@ def serve(
     each row opening its recording. The dataset is named after the directory. Listens on 127.0.0.1
     unless --bind says otherwise. Stale recordings (not matching the tables) are refused.
     """
+    import signal
+
+    from pipeline.run.stopping import stoppable
     from pipeline.sinks import viewers
 
     server = viewers.catalog_server(study_dir, bind=bind, port=port)
@@ -53,11 +56,14 @@ def serve(
         if open_viewer:
             viewers.open_native_viewer(url)
         err.print("serving; press Ctrl-C to stop", highlight=False)
-        try:
-            while True:
-                time.sleep(3600)
-        except KeyboardInterrupt:
-            if web_proc is not None:
-                viewers.stop_process(web_proc)
+        with stoppable() as stop:  # SIGTERM, SIGHUP as Ctrl-C: the web viewer goes too, not orphaned
+            try:
+                while True:
+                    time.sleep(3600)
+            except KeyboardInterrupt:
+                if web_proc is not None:
+                    viewers.stop_process(web_proc)
     finally:
         viewers.shutdown_server(server)
+    if stop.seen and stop.signum != signal.SIGINT:
+        raise typer.Exit(stop.exit_code)

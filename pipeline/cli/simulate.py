@@ -146,8 +146,15 @@ def simulate(
         err.print(f"{result.reused} finished runs were reused and not streamed: add --fresh to simulate them "
                   "again, or open them with `disk-assembly view`", highlight=False)
     if server is not None and serve_web and live is not None:
-        viewers.serve_until_interrupted(server, live, lambda m: err.print(m, highlight=False, soft_wrap=True),
-                                               web_port)
+        import signal
+
+        from pipeline.run.stopping import stoppable
+
+        with stoppable() as stop:  # SIGTERM, SIGHUP as Ctrl-C: the web viewer goes too, not orphaned
+            viewers.serve_until_interrupted(server, live, lambda m: err.print(m, highlight=False, soft_wrap=True),
+                                            web_port)
+        if stop.seen and stop.signum != signal.SIGINT:
+            raise typer.Exit(stop.exit_code)
     if result.failed:
         raise typer.Exit(1)
 

@@ -37,9 +37,11 @@ def view(
     [bold]view runs/paper --goal f[/bold] or [bold]--run a-07 --run f-16[/bold] open several runs in one
     viewer, with the recordings list shown (one layout for all of them).
     """
+    import signal
     import subprocess
     import tempfile
 
+    from pipeline.run.stopping import stoppable
     from pipeline.sinks import viewers
 
     several = target.is_dir() and (bool(goals) or len(run_ids or []) != 1)
@@ -69,6 +71,11 @@ def view(
         err.print(f"wrote {shot}", highlight=False)
         return
     exe = viewers.viewer_executable()
+    if web:
+        if port == web_port:
+            raise InputError(f"--port {port} and --web-port {web_port}: the viewer's gRPC and HTTP ports must differ")
+        if viewers.port_in_use(bind, port):
+            raise InputError(f"--port {port}: already in use on {viewers.connect_host(bind)}; pick another port")
     scratch = tempfile.TemporaryDirectory(prefix="disk-assembly-view-")
     inputs = [str(p) for p in paths]
     if len(paths) > 1:
@@ -76,7 +83,11 @@ def view(
     if web:
         grpc = f"rerun+http://{viewers.connect_host(bind)}:{port}/proxy"
         url = viewers.web_viewer_url(grpc, web_port)
-        inner, _ = viewers.serve_web_page(bind, web_port, grpc)  # the page stays on this machine
+        try:
+            inner, _ = viewers.serve_web_page(bind, web_port, grpc)  # the page stays on this machine
+        except BaseException:
+            scratch.cleanup()
+            raise
         err.print(f"web viewer: {url}  (press Ctrl-C to stop)", highlight=False, soft_wrap=True)
         cmd = [exe, "--serve-web", "--bind", bind, "--port", str(port), "--web-viewer-port", str(inner), *inputs]
     else:
@@ -87,13 +98,18 @@ def view(
         cmd = [exe, "--bind", bind, "--window-size", f"{w}x{h}", *inputs]
     if len(paths) > 1:
         err.print(f"opening {len(paths)} runs of {target}", highlight=False)
-    try:
-        # the web viewer's INFO lines name its private port, not the URL printed above
-        env = {**viewers.viewer_env(), "RUST_LOG": os.environ.get("RUST_LOG", "warn")} if web else viewers.viewer_env()
-        rc = subprocess.call(cmd, env=env)
-    except KeyboardInterrupt:
-        rc = 0
-    finally:
-        scratch.cleanup()
+    # SIGTERM and SIGHUP as Ctrl-C: the viewer (our child) goes with this command, not left
+    # orphaned holding its port, and the scratch directory is removed
+    with stoppable() as stop:
+        try:
+            # the web viewer's INFO lines name its private port, not the URL printed above
+            env = {**viewers.viewer_env(), "RUST_LOG": os.environ.get("RUST_LOG", "warn")} if web else viewers.viewer_env()
+            rc = subprocess.call(cmd, env=env)
+        except KeyboardInterrupt:
+            rc = 0
+        finally:
+            scratch.cleanup()
+    if stop.seen and stop.signum != signal.SIGINT:
+        raise typer.Exit(stop.exit_code)
     if rc not in (0, 130, -2):
         raise typer.Exit(1)

@@ -115,6 +115,11 @@ def _listening(host: str, port: int, timeout: float = 0.5) -> bool:
         return False
 
 
+def port_in_use(bind: str, port: int) -> bool:
+    """Whether something listens on ``port`` where a server bound to ``bind`` would be reached."""
+    return _listening(connect_host(bind), port)
+
+
 def viewer_answers(url: str) -> bool:
     """Whether the viewer at gRPC ``url`` still listens: a run streamed to one that has gone
     waits 5 s in Rerun's shutdown, so a closed viewer window made every later run 5 s long."""
