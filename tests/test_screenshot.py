@@ -58,7 +58,10 @@ def test_several_runs_screenshot_waits_for_loading_and_shows_the_list(tmp_path):
     assert r.exit_code == 0, r.output
     png = tmp_path / "shots" / "study.png"
     r = runner.invoke(app, ["view", str(out), "--goal", "a", "--screenshot", str(png), "--size", "1400x800"])
-    if r.exit_code != 0 and "headless viewer did not start" in r.output and not os.environ.get("CI"):
+    if r.exit_code != 0 and "software Vulkan" in r.output and not os.environ.get("CI"):
+        # the viewer listens, then panics without a render context: one line, not a ConnectionError traceback
+        assert r.exit_code == 2 and len(r.stderr.strip().splitlines()) == 1, r.output
+        assert not png.parent.exists() or not list(png.parent.iterdir())
         pytest.skip("no software Vulkan (mesa-vulkan-drivers); CI runs this test")
     assert r.exit_code == 0, r.output
     assert [p.name for p in png.parent.iterdir()] == ["study.png"]

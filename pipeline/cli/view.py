@@ -21,7 +21,7 @@ def view(
     goals: Annotated[list[str] | None, typer.Option(
         "--goal", help="With a study directory: every run of this goal (repeatable).")] = None,
     shot: Annotated[Path | None, typer.Option(
-        "--screenshot", metavar="FILE.png", help="Render headless to a PNG (needs xvfb-run) instead of opening a window.")] = None,
+        "--screenshot", metavar="FILE.png", help="Render headless to a PNG instead of opening a window (one run: under xvfb-run; several: the viewer's headless mode; both need Mesa's software Vulkan).")] = None,
     size: Annotated[str, typer.Option("--size", help="Window size of the viewer, WIDTHxHEIGHT in points (a one-run --screenshot has twice as many pixels each way: the viewer renders at scale 2 under Xvfb).")] = "1600x900",
     web: Annotated[bool, typer.Option("--web", help="Serve the web viewer instead of opening a window (no display needed).")] = False,
     bind: Annotated[str, typer.Option("--bind", help="Address the viewer's server listens on.")] = "127.0.0.1",

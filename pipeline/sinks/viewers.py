@@ -14,6 +14,7 @@ default is 0.0.0.0, every interface).
 from __future__ import annotations
 
 import atexit
+import contextlib
 import os
 import shutil
 import socket
@@ -512,23 +513,36 @@ def headless_screenshot(load: Callable[[Any], None], png: Path, *, expect: int =
             time.sleep(0.1)
         vc = ViewerClient(f"rerun+http://127.0.0.1:{port}/proxy")
         try:
-            load(vc)
-            deadline = time.monotonic() + timeout
-            while True:
-                state = vc.get_state()
-                if not state.loading and len(state.recordings) >= expect:
-                    break
-                if time.monotonic() > deadline:
-                    raise InputError(f"--screenshot: the viewer was still loading after {timeout:.0f} s")
-                time.sleep(0.2)
-            if then is not None:
-                then(vc)
-                time.sleep(0.5)  # a frame for the change
-            vc.save_screenshot(str(tmp))
+            _shoot(vc, proc, load, png, tmp, expect, then, timeout)
         finally:
             _stop(proc)
         if not tmp.exists() or tmp.stat().st_size == 0:
             raise InputError("--screenshot: the viewer wrote no image")
+
+
+def _shoot(vc: Any, proc: subprocess.Popen[bytes], load: Callable[[Any], None], png: Path, tmp: Path, expect: int,
+           then: Callable[[Any], None] | None, timeout: float) -> None:
+    try:
+        load(vc)
+        deadline = time.monotonic() + timeout
+        while True:
+            state = vc.get_state()
+            if not state.loading and len(state.recordings) >= expect:
+                break
+            if time.monotonic() > deadline:
+                raise InputError(f"--screenshot: the viewer was still loading after {timeout:.0f} s")
+            time.sleep(0.2)
+        if then is not None:
+            then(vc)
+            time.sleep(0.5)  # a frame for the change
+        vc.save_screenshot(str(tmp))
+    except ConnectionError as exc:  # the viewer listened, then died: no render context (no Vulkan driver)
+        with contextlib.suppress(subprocess.TimeoutExpired):
+            proc.wait(timeout=5)
+        if proc.poll() is not None:
+            raise InputError(f"--screenshot {png}: the headless viewer exited before rendering (it needs Mesa's "
+                             "software Vulkan: apt-get install mesa-vulkan-drivers)") from None
+        raise InputError(f"--screenshot {png}: the headless viewer stopped answering ({exc})") from None
 
 
 def stop_process(proc: subprocess.Popen[bytes]) -> None:
