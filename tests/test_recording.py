@@ -579,6 +579,10 @@ def test_log_manifest_lists_digests(logged, tmp_path):
     assert [ln.split()[0] for ln in lines] == sorted(p.name for p in (logged / "recordings").glob("*.rrd"))
     src = recording.read_source(logged / "recordings" / "a-00.rrd")
     assert lines[0] == f"a-00.rrd layout={recording.LAYOUT} runs={src['runs']} states={src['states']}"
+    before = (logged / "recordings" / "a-00.rrd").stat().st_mtime_ns
+    msg = one_line_error(cli("log", logged, "--run", "a-00", "-q", "--manifest", tmp_path))  # a directory
+    assert "--manifest" in msg and "a directory" in msg
+    assert (logged / "recordings" / "a-00.rrd").stat().st_mtime_ns == before  # refused before rebuilding anything
 
 
 def test_view_refuses_stale_recordings(study, tmp_path):

@@ -38,6 +38,8 @@ def log(
     from pipeline.run.lock import writer_lock
     from pipeline.sinks import logstage
 
+    if manifest is not None and manifest.is_dir():  # before the recordings are built, not after
+        raise InputError(f"--manifest {manifest}: a directory; give a file name, e.g. {manifest / 'recordings.txt'}")
     if not study_dir.is_dir():
         logstage.plan_log(study_dir, run_ids)  # says what is missing (the lock would make the directory)
         raise InputError(f"{study_dir}: no such study directory")
