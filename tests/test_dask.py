@@ -310,3 +310,104 @@ def test_ctrl_c_at_the_terminal_of_a_local_cluster_prints_one_message(tmp_path):
     assert len(checkpointed(out)) < 1200, "the sweep finished before the Ctrl-C"
     assert "Traceback" not in stderr and "WARNING" not in stderr, stderr
     assert stderr.strip().startswith("interrupted: finished runs are kept in"), stderr
+
+
+def test_a_worker_that_cannot_import_the_project_is_one_line(tmp_path):
+    """A worker started from another Python environment: a 283-line traceback ending in
+    ModuleNotFoundError, where the user needs to hear that every worker needs the project."""
+    blocker = tmp_path / "no_project.py"
+    blocker.write_text("import sys\nsys.modules['pipeline'] = None  # this worker's environment lacks it\n")
+    sched_file = tmp_path / "scheduler.json"
+    procs = [subprocess.Popen([DASK, "scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
+                               "--scheduler-file", str(sched_file)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)]
+    try:
+        t0 = time.time()
+        while not sched_file.exists() and time.time() - t0 < 60:
+            time.sleep(0.1)
+        address = json.loads(sched_file.read_text())["address"]
+        procs.append(subprocess.Popen([DASK, "worker", address, "--host", "127.0.0.1", "--nthreads", "1", "--no-nanny",
+                                       "--no-dashboard", "--preload", str(blocker)],
+                                      stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+        from distributed import Client
+
+        with Client(address, timeout="30s") as c:
+            c.wait_for_workers(1, timeout=60)
+        r = cli(["simulate", "--study", "smoke", "--starts", "1", "-q", "--out", str(tmp_path / "o"),
+                 "-e", "dask", "--scheduler", address], timeout=120)
+    finally:
+        for p in procs[::-1]:
+            p.kill()
+            p.wait()
+    assert r.returncode == 2, r.stderr
+    assert "a worker cannot import this project" in r.stderr and "Traceback" not in r.stderr, r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1, r.stderr
+
+
+def test_a_scheduler_lost_mid_sweep_is_one_line_and_the_sweep_resumes(tmp_path):
+    """The scheduler killed under a running sweep: a FuturesCancelledError traceback after some 200
+    lines of the Dask client's own reconnecting tracebacks. The finished runs were kept all along."""
+    out = tmp_path / "dask"
+    gen = start_cluster(tmp_path)
+    address, _ = next(gen)
+    try:
+        proc = subprocess.Popen([sys.executable, "-m", "pipeline", *BIG, "--out", str(out), "--executor", "dask",
+                                 "--scheduler", address], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        t0 = time.time()
+        while time.time() - t0 < 120 and len(checkpointed(out)) < 10:
+            time.sleep(0.01)
+        subprocess.run(["pkill", "-9", "-f", f"scheduler-file {tmp_path / 'scheduler.json'}"], check=True)
+        _, stderr = proc.communicate(timeout=300)
+        kept = len(checkpointed(out))
+    finally:
+        gen.close()
+    assert proc.returncode == 1, stderr
+    assert "lost the Dask scheduler" in stderr and "run the same command again" in stderr, stderr
+    assert "Traceback" not in stderr and len(stderr.strip().splitlines()) <= 3, stderr
+    assert 10 <= kept < 150
+    (tmp_path / "scheduler.json").unlink()
+    gen = start_cluster(tmp_path)
+    address, _ = next(gen)
+    try:
+        again = cli([*BIG, "--out", str(out), "--executor", "dask", "--scheduler", address], timeout=300)
+    finally:
+        gen.close()
+    assert again.returncode == 0, again.stderr
+    runs = pd.read_parquet(out / "runs.parquet")
+    assert len(runs) == 150 and runs["run_id"].is_unique
+
+
+def test_sigterm_ends_a_command_waiting_on_a_worker_that_failed_to_start(tmp_path):
+    """A worker that joins after a study registered the warm-up and cannot import the project
+    fails its setup, but the scheduler keeps it for minutes; the next command's registration
+    waited on it with SIGTERM and Ctrl-C noted and never raised (ten minutes, then a traceback)."""
+    blocker = tmp_path / "no_project.py"
+    blocker.write_text("import sys\nsys.modules['pipeline'] = None\n")
+    gen = start_cluster(tmp_path)
+    address, _ = next(gen)
+    late = None
+    try:  # the late worker with a nanny, as `dask worker` starts by default: the nanny keeps it registered
+        first = cli(["simulate", "--study", "smoke", "--starts", "1", "-q", "--out", str(tmp_path / "a"),
+                     "-e", "dask", "--scheduler", address], timeout=300)
+        assert first.returncode == 0, first.stderr
+        late = subprocess.Popen([DASK, "worker", address, "--host", "127.0.0.1", "--nthreads", "1",
+                                 "--no-dashboard", "--preload", str(blocker)], stdout=subprocess.PIPE,
+                                stderr=subprocess.STDOUT, text=True)
+        for line in late.stdout:  # its setup fails: the warm-up plugin cannot be unpickled
+            if "failure-to-start" in line:
+                break
+        proc = subprocess.Popen([sys.executable, "-m", "pipeline", "simulate", "--study", "smoke", "--starts", "1",
+                                 "-q", "--out", str(tmp_path / "b"), "-e", "dask", "--scheduler", address],
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        time.sleep(8)
+        waiting = proc.poll() is None
+        if waiting:
+            proc.send_signal(signal.SIGTERM)
+        _, stderr = proc.communicate(timeout=30)  # raises TimeoutExpired if the signal is not honoured
+    finally:
+        if late is not None:
+            late.kill()
+            late.wait()
+        gen.close()
+    # if Dask one day drops such a worker at once, this test no longer sets up the wait it is about
+    assert waiting, f"the command did not wait on the worker that failed to start: {proc.returncode} {stderr}"
+    assert proc.returncode == 143 and "terminated (SIGTERM)" in stderr, stderr

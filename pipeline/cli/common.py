@@ -14,7 +14,7 @@ import typer
 from rich.console import Console
 from rich.markup import escape
 
-from pipeline.errors import InputError
+from pipeline.errors import ClusterLost, InputError
 
 
 class _Console(Console):
@@ -67,6 +67,9 @@ def user_errors(fn: F) -> F:
         except InputError as exc:
             err.print(f"[bold red]error:[/] {escape(str(exc))}", highlight=False, soft_wrap=True)
             raise typer.Exit(2) from None
+        except ClusterLost as exc:
+            err.print(f"[bold red]error:[/] {escape(str(exc))}", highlight=False, soft_wrap=True)
+            raise typer.Exit(1) from None
         except OSError as exc:
             if exc.filename is None:
                 raise

@@ -19,7 +19,7 @@ from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 from typing import Any, Protocol
 
-from pipeline.errors import InputError
+from pipeline.errors import ClusterLost, InputError
 from pipeline.run import stopping
 
 POLL_S = 0.1  # how long a pool's wait may sit on a noted Ctrl-C (pipeline.run.stopping)
@@ -425,25 +425,46 @@ class DaskExecutor:
         return Client(cluster), cluster
 
     def run(self, fn, items):
-        import uuid
-        from collections import deque
-
-        from distributed import Queue, Variable
-        from distributed import wait as dask_wait
+        import logging
 
         items = list(items)
         if not items:
             return
         client, cluster = self._connected or self._client()
         self._connected = None  # closed below: a second run connects anew
-        if cluster is not None:  # ours, in this command's process group (see dask_warm_up)
-            from pipeline.run.dask_warm_up import LeaveInterruptsToTheClient
+        quiet = _QuietConnectionLoss()
+        logging.getLogger("distributed.client").addFilter(quiet)
+        try:
+            if cluster is not None:  # ours, in this command's process group (see dask_warm_up)
+                from pipeline.run.dask_warm_up import LeaveInterruptsToTheClient
 
-            client.register_plugin(LeaveInterruptsToTheClient())
-        if self.initializer is not None:  # every worker, before its first task (see dask_warm_up)
-            from pipeline.run.dask_warm_up import WarmUp
+                _register(client, LeaveInterruptsToTheClient(), self.address)
+            if self.initializer is not None:  # every worker, before its first task (see dask_warm_up)
+                from pipeline.run.dask_warm_up import WarmUp
 
-            client.register_plugin(WarmUp(self.initializer))
+                _register(client, WarmUp(self.initializer), self.address)
+            yield from self._run(client, cluster, fn, items)
+        except Exception as exc:
+            if isinstance(exc, (InputError, ClusterLost)) or not _connection_lost(client, exc):
+                raise
+            quiet.all = True  # the client's own tracebacks of its reconnecting: the line below says it
+            raise ClusterLost(f"lost the Dask scheduler{f' at {self.address}' if self.address else ''} "
+                              f"({_first_line(exc)}): the finished runs are kept; run the same command again to "
+                              "resume once the scheduler and its workers are back") from None
+        finally:
+            with contextlib.suppress(Exception):
+                client.close()
+            if cluster is not None:
+                cluster.close()
+            logging.getLogger("distributed.client").removeFilter(quiet)
+
+    def _run(self, client: Any, cluster: Any, fn: Callable[[Any], Any], items: list[Any]):
+        import uuid
+        from collections import deque
+
+        from distributed import Queue, Variable
+        from distributed import wait as dask_wait
+
         key = uuid.uuid4().hex
         queue, done_var = Queue(f"disk-assembly-{key}", client=client), Variable(f"disk-assembly-done-{key}",
                                                                                   client=client)
@@ -522,12 +543,74 @@ class DaskExecutor:
         finally:
             with contextlib.suppress(Exception):
                 done_var.delete()
-            client.close()
-            if cluster is not None:
-                cluster.close()
 
 
 EXECUTORS = ("local", "dask")
+
+
+def _first_line(exc: BaseException) -> str:
+    return (str(exc).strip().splitlines() or [""])[0][:200] or type(exc).__name__
+
+
+def _connection_lost(client: Any, exc: BaseException) -> bool:
+    """Whether ``exc`` means the scheduler is gone (its futures cancelled, the comm closed)."""
+    import asyncio
+    import concurrent.futures
+
+    if getattr(client, "status", "running") not in ("running", "newly-created"):
+        return True
+    return isinstance(exc, (asyncio.CancelledError, concurrent.futures.CancelledError, OSError)) or \
+        type(exc).__name__ in ("FuturesCancelledError", "CommClosedError", "StreamClosedError")
+
+
+class _QuietConnectionLoss:
+    """A logging filter for the Dask client: drops the tracebacks it logs while the scheduler is
+    unreachable (it reconnects, then gives up), which came before the command's own line; with
+    ``all`` set (the command has said the scheduler is lost), everything it logs."""
+
+    def __init__(self) -> None:
+        self.all = False
+
+    def filter(self, record: Any) -> bool:
+        if self.all:
+            return False
+        exc = record.exc_info[1] if record.exc_info else None
+        lost = isinstance(exc, OSError) or type(exc).__name__ in ("CancelledError", "CommClosedError")
+        return exc is None or not lost
+
+
+def _register(client: Any, plugin: Any, address: str | None) -> None:
+    """``client.register_plugin``, waited for between Ctrl-C checks, its failure one line.
+
+    The call waits for every worker's setup, with no timeout: a worker that cannot import this
+    project, joined after the plugin was first registered, stays registered with the scheduler
+    until its time to live runs out (about ten minutes), and the command sat in the call with
+    Ctrl-C and SIGTERM noted but never raised (the call is inside distributed's code)."""
+    import threading
+
+    box: dict[str, BaseException] = {}
+
+    def register() -> None:
+        try:
+            client.register_plugin(plugin)
+        except BaseException as exc:  # noqa: BLE001 - reported below, in one line
+            box["error"] = exc
+
+    thread = threading.Thread(target=register, name="dask-register-plugin", daemon=True)
+    thread.start()
+    while thread.is_alive():
+        thread.join(POLL_S)
+        stopping.check()
+    if "error" in box:
+        exc = box["error"]
+        where = f"--scheduler {address}" if address else "the local Dask cluster"
+        if "No module named" in str(exc) or isinstance(exc, ImportError):
+            raise InputError(f"{where}: a worker cannot import this project ({_first_line(exc)}): every worker "
+                             "needs disk-assembly installed in its Python environment, the same version as "
+                             "here (the README's Dask section)") from None
+        if isinstance(exc, Exception) and _connection_lost(client, exc):
+            raise exc
+        raise InputError(f"{where}: a worker failed to set up ({_first_line(exc)})") from None
 
 
 def _connect(client_class: Any, address: str, timeout_s: float = 10.0) -> Any:
