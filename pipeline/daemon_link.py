@@ -28,6 +28,7 @@ from typing import Any
 # the commands a daemon runs; the others start viewers or servers of their own and gain nothing
 SERVED = frozenset({"simulate", "sweep", "log", "analyse", "policies", "studies"})
 OFF_VALUES = frozenset({"0", "off", "no", "false"})
+ON_VALUES = frozenset({"1", "on", "yes", "true", "auto"})  # the default: the daemon when one runs
 # environment variables read at import time by the libraries a daemon has already imported:
 # a command whose values differ runs cold rather than under the daemon's
 IMPORT_TIME_ENV = ("NUMBA_", "PYTHON", "OMP_", "OPENBLAS_", "MKL_", "RERUN", "ARROW_", "PANDAS_", "DASK_")
@@ -171,7 +172,11 @@ def run_in_daemon(argv: list[str]) -> int | None:
     command's exit status, or dies of the signal if the command did), Ctrl-Z stops them with
     this client and ``fg`` or ``bg`` resumes them. Before the command has started, any of them
     ends the client and nothing runs."""
-    if os.environ.get("DISK_ASSEMBLY_DAEMON", "").lower() in OFF_VALUES or not argv or argv[0] not in SERVED:
+    setting = os.environ.get("DISK_ASSEMBLY_DAEMON", "").lower()
+    if setting and setting not in OFF_VALUES | ON_VALUES and argv and argv[0] in SERVED:
+        print(f"note: DISK_ASSEMBLY_DAEMON={setting}: expected one of {', '.join(sorted(OFF_VALUES | ON_VALUES))}; "
+              "using the daemon if one runs", file=sys.stderr)
+    if setting in OFF_VALUES or not argv or argv[0] not in SERVED:
         return None
     if sys.getprofile() is not None or sys.gettrace() is not None:  # a profiler wants this process
         return None

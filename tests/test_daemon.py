@@ -358,3 +358,17 @@ def test_a_request_cut_short_leaves_no_descriptor_in_the_daemon(daemon):
     else:
         pytest.fail("the daemon still holds the request's descriptors")
     os.close(read)
+
+
+def test_an_unknown_daemon_setting_is_noted_not_silently_taken_as_on(tmp_path, monkeypatch, capsys):
+    from pipeline import daemon_link
+
+    monkeypatch.setenv("DISK_ASSEMBLY_DAEMON_DIR", str(tmp_path))  # no daemon there
+    monkeypatch.setenv("DISK_ASSEMBLY_DAEMON", "bogus")
+    assert daemon_link.run_in_daemon(["simulate", "--study", "smoke"]) is None
+    err = capsys.readouterr().err
+    assert "DISK_ASSEMBLY_DAEMON=bogus: expected one of" in err and "off" in err
+    for value in ("off", "on", "1", ""):
+        monkeypatch.setenv("DISK_ASSEMBLY_DAEMON", value)
+        assert daemon_link.run_in_daemon(["simulate", "--study", "smoke"]) is None
+        assert capsys.readouterr().err == ""

@@ -411,3 +411,30 @@ def test_sigterm_ends_a_command_waiting_on_a_worker_that_failed_to_start(tmp_pat
     # if Dask one day drops such a worker at once, this test no longer sets up the wait it is about
     assert waiting, f"the command did not wait on the worker that failed to start: {proc.returncode} {stderr}"
     assert proc.returncode == 143 and "terminated (SIGTERM)" in stderr, stderr
+
+
+def test_a_scheduler_without_workers_is_noted_and_the_study_starts_when_one_joins(tmp_path):
+    """It waited without a word (a cluster whose worker jobs are still queued, or none started)."""
+    sched_file = tmp_path / "scheduler.json"
+    procs = [subprocess.Popen([DASK, "scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
+                               "--scheduler-file", str(sched_file)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)]
+    try:
+        t0 = time.time()
+        while not sched_file.exists() and time.time() - t0 < 60:
+            time.sleep(0.1)
+        address = json.loads(sched_file.read_text())["address"]
+        proc = subprocess.Popen([sys.executable, "-m", "pipeline", "simulate", "--study", "smoke", "--starts", "1", "-q",
+                                 "--out", str(tmp_path / "o"), "-e", "dask", "--scheduler", address],
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        first = proc.stderr.readline()
+        assert "has no workers yet" in first, first
+        procs.append(subprocess.Popen([DASK, "worker", address, "--host", "127.0.0.1", "--nthreads", "1",
+                                       "--no-nanny", "--no-dashboard"],
+                                      stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+        _, rest = proc.communicate(timeout=300)
+    finally:
+        for p in procs[::-1]:
+            p.kill()
+            p.wait()
+    assert proc.returncode == 0, first + rest
+    assert len(pd.read_parquet(tmp_path / "o" / "runs.parquet")) == 2

@@ -585,6 +585,12 @@ def test_log_manifest_lists_digests(logged, tmp_path):
     assert (logged / "recordings" / "a-00.rrd").stat().st_mtime_ns == before  # refused before rebuilding anything
 
 
+def test_view_of_one_run_refuses_another_in_run(study):
+    """`view STUDY/a-00 --run f-00` opened a-00 and said nothing of f-00."""
+    msg = one_line_error(cli("view", study / "a-00", "--run", "f-00", "--web"))
+    assert "--run f-00" in msg and "names run a-00 already" in msg
+
+
 def test_view_refuses_stale_recordings(study, tmp_path):
     d = tmp_path / "s"
     shutil.copytree(study, d)

@@ -101,13 +101,15 @@ def mean_std(row: Any, metric: str, fmt: str = ".3g") -> str:
 # ---------------------------------------------------------------- options shared by simulate and sweep
 
 _EX = "Executor"
-ExecutorOpt = Annotated[str, typer.Option("--executor", "-e", help="local (process pool) or dask.", rich_help_panel=_EX)]
+ExecutorOpt = Annotated[str, typer.Option("--executor", "-e", metavar="local|dask",
+                                          help="local (process pool) or dask.", rich_help_panel=_EX)]
 SchedulerOpt = Annotated[str | None, typer.Option(
-    "--scheduler", help="Dask scheduler address, e.g. tcp://HOST:8786 \\[default: start a local cluster].",
-    rich_help_panel=_EX)]
+    "--scheduler", help="With --executor dask: the address of a running Dask scheduler, e.g. tcp://HOST:8786 "
+    "\\[default: start a local cluster].", rich_help_panel=_EX)]
 SharedDirOpt = Annotated[bool, typer.Option(
-    "--shared-dir", help="Dask workers can write to --out themselves (a shared file system); otherwise they "
-    "return their files to this process.", rich_help_panel=_EX)]
+    "--shared-dir", help="With --scheduler: Dask workers write to --out themselves, which must then be the same "
+    "path on every worker (a shared file system: NFS, Lustre); otherwise they return their files to this "
+    "process.", rich_help_panel=_EX)]
 JobsOpt = Annotated[int | None, typer.Option("--jobs", "-j", min=1, help="Worker processes \\[default: all cores].",
                                              rich_help_panel=_EX)]
 RetriesOpt = Annotated[int, typer.Option("--retries", min=0, help="Times a run is retried when it fails or its "
@@ -141,7 +143,8 @@ def make_executor(kind: str, scheduler: str | None, jobs: int | None, runs: Sequ
 
         initializer = functools.partial(warm_up, warm_up_runs(runs))
     return executors.make_executor(kind, scheduler, jobs, len(runs), retries, initializer=initializer, batch=batch,
-                                   preload=_preload(record), while_waiting=load_table_libraries)
+                                   preload=_preload(record), while_waiting=load_table_libraries,
+                                   note=lambda m: err.print(f"note: {escape(m)}", highlight=False, soft_wrap=True))
 
 
 def load_table_libraries() -> None:

@@ -394,8 +394,10 @@ class DaskExecutor:
 
     def __init__(self, address: str | None = None, jobs: int | None = None, retries: int = 3,
                  batch: int | None = None, target_s: float = 1.0, initializer: Callable[[], None] | None = None,
-                 report_every_s: float = REPORT_EVERY_S, while_waiting: Callable[[], None] | None = None):
+                 report_every_s: float = REPORT_EVERY_S, while_waiting: Callable[[], None] | None = None,
+                 note: Callable[[str], None] | None = None):
         self.address = address
+        self.note = note
         self.while_waiting = while_waiting
         self.report_every_s = report_every_s
         self.initializer = initializer
@@ -468,7 +470,11 @@ class DaskExecutor:
         key = uuid.uuid4().hex
         queue, done_var = Queue(f"disk-assembly-{key}", client=client), Variable(f"disk-assembly-done-{key}",
                                                                                   client=client)
-        workers = max(1, len(client.scheduler_info().get("workers", {})) or self.jobs)
+        present = len(client.scheduler_info().get("workers", {}))
+        if not present and self.address and self.note is not None:  # else a silent wait: for jobs still queued?
+            self.note(f"the Dask scheduler at {self.address} has no workers yet: the study starts when one joins "
+                      "(Ctrl-C to stop)")
+        workers = max(1, present or self.jobs)
         sizer = BatchSizer(self.target_s, self.batch)
         todo: deque[int] = deque(range(len(items)))
         done: set[int] = set()
@@ -647,14 +653,16 @@ def _connect(client_class: Any, address: str, timeout_s: float = 10.0) -> Any:
 def make_executor(kind: str, scheduler: str | None = None, jobs: int | None = None, n_runs: int = 2,
                   retries: int = 3, initializer: Callable[[], None] | None = None,
                   batch: int | None = None, preload: Sequence[str] = (),
-                  while_waiting: Callable[[], None] | None = None) -> Executor:
+                  while_waiting: Callable[[], None] | None = None,
+                  note: Callable[[str], None] | None = None) -> Executor:
     """The executor a command line asks for, already started (``local`` with one job, or one run
     and no ``preload``, runs inline).
 
     ``initializer`` runs once before work starts: in this process (one run inline), in every
     local worker, or on every Dask worker before its first task. ``preload``: the modules
     the local pool's fork server imports (see ``LocalExecutor``). ``while_waiting``: see
-    ``DaskExecutor``; any other executor calls it at once.
+    ``DaskExecutor``; any other executor calls it at once. ``note``: where the Dask executor
+    says what it waits for (a scheduler without workers).
     """
     if kind not in EXECUTORS:
         raise InputError(f"--executor {kind}: expected one of {', '.join(EXECUTORS)}")
@@ -662,7 +670,7 @@ def make_executor(kind: str, scheduler: str | None = None, jobs: int | None = No
         raise InputError("--scheduler: only with --executor dask")
     if kind == "dask":
         dask_ex = DaskExecutor(scheduler, jobs, retries, batch=batch, initializer=initializer,
-                               while_waiting=while_waiting)
+                               while_waiting=while_waiting, note=note)
         if scheduler:  # a local cluster starts with the first run, as before
             dask_ex.connect()
         return dask_ex

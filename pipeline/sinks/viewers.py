@@ -238,6 +238,9 @@ def resolve_recording(target: Path, run_id: str | None = None, *, fresh: bool = 
         hint = f"disk-assembly log {target.parent.parent}" if in_study else "disk-assembly log STUDY_DIR"
         raise InputError(f"{target}: missing (make it with `{hint}`)")
     else:
+        if run_id is not None and not target.is_dir() and run_id != target.name:  # opened the other one, unsaid
+            raise InputError(f"--run {run_id}: {target} names run {target.name} already; give one of them "
+                             f"(several runs: {target.parent} --run {target.name} --run {run_id})")
         study_dir, rid = (target, run_id) if target.is_dir() else (target.parent, target.name)
         if not (study_dir / "runs.parquet").exists() and not (study_dir / "recordings").is_dir():
             raise InputError(f"{target}: no such recording or study directory")
