@@ -126,3 +126,14 @@ def test_bad_input_and_stale(study, tmp_path):
     msg = one_line(cli("compare", d / "a-00", d / "f-00", "--out", tmp_path / "x.rrd"))
     assert "stale" in msg and "--run a-00" in msg
     assert not (tmp_path / "x.rrd").exists()
+
+
+def test_a_run_given_twice_is_told_apart(study, tmp_path):
+    """Both views and both sets of series were labelled "a-00" (the roots were /a-00 and /a-00_2)."""
+    out = tmp_path / "twice.rrd"
+    r = cli("compare", study / "a-00", study / "a-00", "--out", out)
+    assert r.exit_code == 0, r.output
+    st = read(out)
+    for root, label in (("a-00", "a-00"), ("a-00_2", "a-00 (2)")):
+        names = st.reader(index=None, contents=f"/{root}/world/robot").to_arrow_table()
+        assert names.column(f"/{root}/world/robot:SeriesLines:names")[0].as_py()[0] == f"{label}: active potential"

@@ -173,6 +173,9 @@ def build_compare(members: Sequence[Member], out: Path, align: str = "step") -> 
         raise InputError(f"--align {align}: expected one of {', '.join(ALIGN)}")
     if len(members) < 2:
         raise InputError("compare: give at least two runs")
+    labels = [m.label for m in members]  # a run given twice: its views and series told apart, "a-00 (2)"
+    members = [dataclasses.replace(m, label=f"{m.label} ({labels[:k + 1].count(m.label)})")
+               if labels.count(m.label) > 1 and labels[:k].count(m.label) else m for k, m in enumerate(members)]
     roots = unique_labels([m.label for m in members])
     rec = rr.RecordingStream(APPLICATION_ID, recording_id=re.sub(r"[^A-Za-z0-9_-]", "-", "compare_" + "_".join(roots)))
     rec.set_log_time_enabled(False)
