@@ -197,3 +197,62 @@ def test_a_sweeps_starts_are_the_studys_first_ones():
                    for r in runs if r.run_id.split("-", 1)[1] in study)
     r = runner.invoke(app, ["sweep", "--help"], terminal_width=200)
     assert "--starts" in r.output and "--seeds" in r.output
+
+
+# ----------------------------------------------------------------- sweep files and options as a user writes them
+
+
+def _one_line(r) -> str:
+    assert r.exit_code == 2, r.output
+    assert len(r.stderr.strip().splitlines()) == 1 and "Traceback" not in r.output, r.stderr
+    return r.stderr
+
+
+def test_a_grid_too_large_to_hold_is_refused_at_once(tmp_path):
+    """A 1000 x 1000 grid on smoke (6 M runs) was accepted and grew to gigabytes before any run."""
+    big = ",".join(str(v) for v in range(1, 1001))
+    r = runner.invoke(app, ["sweep", "--study", "smoke", "--grid", f"k3={big}", "--grid", f"k1={big}",
+                            "--out", str(tmp_path / "o")])
+    msg = _one_line(r)
+    assert "1,000,000 points x 6 runs = 6,000,000 runs" in msg and "split the grid" in msg
+    assert not (tmp_path / "o").exists()
+
+
+def test_a_sweep_files_study_is_found_beside_it_from_any_directory(tmp_path, monkeypatch):
+    import shutil
+
+    from pipeline.model.study import load_study
+    from pipeline.model.sweep import load_sweep
+
+    d = tmp_path / "mine"
+    d.mkdir()
+    shutil.copy(Path(__file__).resolve().parents[1] / "pipeline" / "studies" / "smoke.yaml", d / "mystudy.yaml")
+    (d / "own.yaml").write_text("study: mystudy.yaml\ngrid: {k3: [20, 24]}\n")
+    monkeypatch.chdir(tmp_path)  # not the sweep file's directory
+    st = load_sweep(d / "own.yaml")
+    assert len(st.runs) == 2 * len(load_study("smoke").runs) == 12
+    (d / "lost.yaml").write_text("study: nowhere.yaml\ngrid: {k3: [20, 24]}\n")
+    msg = _one_line(runner.invoke(app, ["sweep", "--file", str(d / "lost.yaml"), "--out", str(tmp_path / "o")]))
+    assert "nowhere.yaml" in msg and str(d / "nowhere.yaml") in msg
+
+
+@pytest.mark.parametrize("body", ['grid: {k3: ["16", "24"]}', 'grid: {k3: [16, 24]}\nset: {k1: "32"}'])
+def test_a_quoted_number_in_a_sweep_file_is_refused_as_in_a_study_file(tmp_path, body):
+    path = tmp_path / "q.yaml"
+    path.write_text(f"study: smoke\n{body}\n")
+    msg = _one_line(runner.invoke(app, ["sweep", "--file", str(path), "--out", str(tmp_path / "o")]))
+    assert "expected a number, got the string" in msg
+
+
+def test_set_twice_is_refused_and_a_whole_float_is_an_int():
+    from pipeline.cli.common import overrides
+    from pipeline.errors import InputError
+    from pipeline.model.params import parse_override
+
+    with pytest.raises(InputError, match=r"--set k3: given twice \(24.0 and 32.0\)"):
+        overrides(["k3=24", "k3=32"])
+    assert overrides(["k3=24", "k3=24.0"]) == {"k3": 24.0}  # the same value twice: no conflict
+    assert parse_override("max_steps=1e6") == ("max_steps", 1_000_000)
+    for bad in ("max_steps=1.5", "max_steps=1e400", "max_steps=x"):
+        with pytest.raises(InputError, match="expected an int"):
+            parse_override(bad)

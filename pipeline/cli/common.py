@@ -85,7 +85,13 @@ def overrides(sets: list[str] | None) -> dict[str, Any]:
     """``--set KEY=VALUE`` options as typed parameter changes."""
     from pipeline.model.params import parse_override
 
-    return dict(parse_override(s) for s in sets or [])
+    out: dict[str, Any] = {}
+    for text in sets or []:
+        key, value = parse_override(text)
+        if key in out and out[key] != value:  # the last one won, unsaid (a key twice in a file is refused too)
+            raise InputError(f"--set {key}: given twice ({out[key]!r} and {value!r}); give it once")
+        out[key] = value
+    return out
 
 
 def mean_std(row: Any, metric: str, fmt: str = ".3g") -> str:

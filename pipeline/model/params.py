@@ -212,7 +212,13 @@ def parse_override(text: str, option: str = "--set") -> tuple[str, Any]:
         if kind == "float":
             return key, float(raw)
         if kind == "int":
-            return key, int(raw)
+            try:
+                return key, int(raw)
+            except ValueError:  # 1e6: a whole number written as a float
+                as_float = float(raw)
+                if not as_float.is_integer():
+                    raise
+                return key, int(as_float)
         if kind == "bool":
             if raw.lower() not in ("true", "false", "1", "0", "yes", "no"):
                 raise ValueError(raw)

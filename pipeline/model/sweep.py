@@ -18,6 +18,7 @@ A sweep file looks like::
 from __future__ import annotations
 
 import itertools
+import math
 from dataclasses import fields, replace
 from pathlib import Path
 from typing import Any
@@ -52,6 +53,9 @@ def grid_points(grid: dict[str, list[Any]]) -> list[dict[str, Any]]:
     return [dict(zip(keys, combo)) for combo in itertools.product(*(grid[k] for k in keys))]
 
 
+MAX_RUNS = 250_000  # a sweep's runs are built and hashed whole, in memory: ~2.5 GB at this size
+
+
 def sweep_study(
     base: str,
     grid: dict[str, list[Any]],
@@ -81,6 +85,11 @@ def sweep_study(
             st = study_from_mapping(spec, overrides)
         else:
             raise InputError("--seeds: this study has no random starts to draw more of")
+    n_points = math.prod(len(v) for v in grid.values())
+    if n_points * len(st.runs) > MAX_RUNS:  # before the points are built: a million runs took gigabytes, unsaid
+        raise InputError(f"sweep: {n_points:,} points x {len(st.runs):,} runs = {n_points * len(st.runs):,} runs, "
+                         f"more than one sweep holds ({MAX_RUNS:,}: its study, built whole, takes about 10 KB a run); "
+                         "split the grid into several sweeps (a directory each)")
     runs: list[RunSpec] = []
     points = grid_points(grid)
     for k, vals in grid.items():
@@ -123,15 +132,42 @@ def load_sweep(path: Path) -> Study:
     for k, vals in grid.items():
         if not isinstance(vals, list) or not vals:
             raise InputError(f"grid.{k}: expected a non-empty list")
-        typed[k] = [parse_override(f"{k}={v}", f"{path.name}: grid")[1] for v in vals]
+        typed[k] = [_typed(k, v, f"{path.name}: grid") for v in vals]
     fixed = data.get("set") or {}
     if not isinstance(fixed, dict):
         raise InputError("set: expected a mapping parameter -> value")
-    overrides = dict(parse_override(f"{k}={v}", f"{path.name}: set") for k, v in fixed.items())
+    overrides = {k: _typed(k, v, f"{path.name}: set") for k, v in fixed.items()}
     seeds = data.get("seeds")
     if seeds is not None and (isinstance(seeds, bool) or not isinstance(seeds, int)):
         raise InputError(f"seeds: expected an integer, got {seeds!r}")
     if seeds is not None and seeds < 1:
         raise InputError(f"{path.name}: seeds: must be at least 1, got {seeds}")
     name = check_name(data["name"], f"{path.name}: name") if "name" in data else path.stem
-    return sweep_study(str(data["study"]), typed, seeds, overrides, name)
+    return sweep_study(_study_beside(path, data["study"]), typed, seeds, overrides, name)
+
+
+def _typed(key: str, value: Any, where: str) -> Any:
+    """A sweep file's value, as typed: the file's own types count (a quoted "24" is a string, as in
+    a study or problem file, where it is refused), then the command line's parsing applies."""
+    kinds = {f.name: f.type for f in fields(Params)}
+    if isinstance(value, str) and kinds.get(key) in ("float", "int", "bool"):
+        raise InputError(f"{where}.{key}: expected {'a number' if kinds[key] != 'bool' else 'true or false'}, "
+                         f"got the string {value!r} (drop the quotes)")
+    return parse_override(f"{key}={value}", where)[1]
+
+
+def _study_beside(path: Path, study: Any) -> str:
+    """A sweep file's ``study``: a built-in name, or a study file's path, relative to the sweep
+    file's directory (so that the file works from any directory) or else to the current one."""
+    from pipeline.model.study import builtin_studies
+
+    text = str(study)
+    if text in builtin_studies() or Path(text).is_absolute():
+        return text
+    beside = path.parent / text
+    if beside.is_file():
+        return str(beside)
+    if not Path(text).is_file():
+        raise InputError(f"{path.name}: study {text}: not a built-in study ({', '.join(builtin_studies())}) nor a "
+                         f"file beside the sweep file ({beside}) or in the current directory")
+    return text
