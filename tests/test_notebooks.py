@@ -112,6 +112,15 @@ def test_notebook_runner_plain_and_bad_input(nb_env, tmp_path):
     assert r.returncode == 2 and r.stderr.startswith("error:") and len(r.stderr.splitlines()) == 1, r.stderr
 
 
+def test_a_notebook_run_as_a_script_ends_bad_input_in_one_line(tmp_path):
+    """`python analysis/sensitivity.py` on a sweep that is not there ended in a Python traceback."""
+    env = {**os.environ, "PYTHONPATH": str(ROOT), f"{ENV_PREFIX}SWEEP_DIR": str(tmp_path / "nowhere")}
+    r = subprocess.run([sys.executable, str(ROOT / "analysis" / "sensitivity.py")], cwd=tmp_path, env=env,
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
+    assert r.stderr.strip().splitlines()[-1].startswith(f"error: {tmp_path / 'nowhere'}"), r.stderr
+
+
 def test_parameters_precedence(tmp_path, monkeypatch):
     (tmp_path / "params.yaml").write_text("study: smoke\nnotebooks:\n  n_frames: 5\n  other: 1\n")
     sub = tmp_path / "analysis"

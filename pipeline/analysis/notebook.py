@@ -58,8 +58,11 @@ def parameters(defaults: dict[str, Any], paths: tuple[str, ...] = ("study_dir", 
                environ: dict[str, str] | None = None) -> dict[str, Any]:
     """The notebook's parameters: ``defaults`` < params.yaml < environment (see module doc).
 
-    Keys in ``paths`` come back as absolute ``Path`` objects.
+    Keys in ``paths`` come back as absolute ``Path`` objects. Run as a script (``python
+    analysis/X.py``), the notebook's input errors (a missing table) end it in one line, exit 2,
+    as the CLI's do, rather than in a traceback.
     """
+    _one_line_input_errors()
     env: Mapping[str, str] = os.environ if environ is None else environ
     root = project_root()
     values: dict[str, Any] = dict(defaults)
@@ -92,6 +95,22 @@ def parameters(defaults: dict[str, Any], paths: tuple[str, ...] = ("study_dir", 
             p = Path(values[key])
             values[key] = p if p.is_absolute() else (base[key] / p).resolve()
     return values
+
+
+def _one_line_input_errors() -> None:
+    import sys
+
+    if "ipykernel" in sys.modules or sys.excepthook is not sys.__excepthook__:  # Jupyter, or a hook of someone's
+        return
+
+    def hook(kind: type[BaseException], exc: BaseException, tb: Any) -> None:
+        if issubclass(kind, InputError):
+            sys.stdout.flush()
+            print(f"error: {exc}", file=sys.stderr, flush=True)
+            os._exit(2)
+        sys.__excepthook__(kind, exc, tb)
+
+    sys.excepthook = hook
 
 
 def shown_path(path: Path) -> Path:
