@@ -183,12 +183,15 @@ def read_structured(path: Path) -> Any:
     import yaml
 
     try:
-        return yaml.load(text, Loader=_strict_loader())  # noqa: S506 - a SafeLoader subclass
+        data = yaml.load(text, Loader=_strict_loader())  # noqa: S506 - a SafeLoader subclass
     except yaml.YAMLError as exc:
         first = str(exc).strip().splitlines()[0]
         raise InputError(f"{path}: not valid {path.suffix.lstrip('.').upper() or 'YAML'} ({first})") from None
     except _DuplicateKey as exc:
         raise InputError(f"{path}: {exc}") from None
+    if data is None:  # an empty file (or comments only): every input file is a mapping
+        raise InputError(f"{path}: empty; expected a mapping (a problem, study or sweep)")
+    return data
 
 
 class _DuplicateKey(Exception):

@@ -328,3 +328,13 @@ def test_a_single_runs_spread_is_left_out_not_printed_as_nan():
     assert mean_std({"npl_mean": 19.0, "npl_std": 12.3}, "npl") == "19.0 ± 12"
     assert mean_std({"npl_mean": 123.4, "npl_std": 0.5}, "npl") == "123 ± 0.50"
     assert mean_std({"npl_mean": 4.5612, "npl_std": math.nan}, "npl") == "4.56"
+
+
+def test_one_goal_is_not_given_a_trend_test(tmp_path, warm):
+    """A study of one goal was reported as tested by "Kendall's tau: the goals share no starts"."""
+    st = load_study("paper").select(goals=["a"], max_starts=2)
+    out = tmp_path / "one"
+    assert not run_study(st, Outputs(out, states=False), InlineExecutor()).failed
+    r = runner.invoke(app, ["analyse", str(out), "--no-figures"])
+    assert r.exit_code == 0, r.output
+    assert "rises with difficulty: not tested (one goal" in r.output and "Kendall" not in r.output

@@ -121,6 +121,8 @@ def test_unparseable_file(tmp_path, content):
     r = runner.invoke(app, ["simulate", "--problem", str(path)])
     assert r.exit_code == 2 and "Traceback" not in r.output
     assert str(path) in r.stderr or "problem" in r.stderr
+    if not content:
+        assert "empty; expected a mapping" in r.stderr
 
 
 def test_missing_file_and_bad_options(tmp_path):

@@ -86,11 +86,15 @@ def _print(result: Analysis, target: Path | None) -> None:
     rises = [f"{m} (p={p:.2g})" for m, p, w in zip(t["metric"], t["p_value"], t["worsens"], strict=True) if w]
     from pipeline.analysis.summary import beta_ranks_goals
 
-    how = "one-sided, paired by shared starts" if set(t["test"]) & {"page", "wilcoxon"} else \
-        "one-sided Kendall's tau over all runs: the goals share no starts"
-    if not beta_ranks_goals(runs):
-        how += "; goals with more parts rank harder, then those with smaller log10 β"
-    out.print(f"rises with difficulty ({how}): " + (", ".join(rises) or "none"), highlight=False, soft_wrap=True)
+    if runs["goal"].nunique() < 2:  # one difficulty: no trend to test
+        out.print("rises with difficulty: not tested (one goal: nothing to compare it with)", highlight=False)
+    else:
+        how = "one-sided, paired by shared starts" if set(t["test"]) & {"page", "wilcoxon"} else \
+            "one-sided Kendall's tau over all runs: the goals share no starts"
+        if not beta_ranks_goals(runs):
+            how += "; goals with more parts rank harder, then those with smaller log10 β"
+        out.print(f"rises with difficulty ({how}): " + (", ".join(rises) or "none"), highlight=False,
+                  soft_wrap=True)
     from pipeline.analysis.instances import instance_of, most_different
     from pipeline.sinks.viewers import replay_hint
 
