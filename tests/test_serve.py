@@ -170,6 +170,7 @@ def _group_gone(pgid: int, timeout: float = 30.0) -> bool:
 def test_a_served_viewer_ends_with_its_command_on_sigterm_and_sighup(study, tmp_path, command, sig):
     """The command died of the signal and left the `rerun` web server running (orphaned, holding its
     port, busy), and view its scratch directory; Ctrl-C alone cleaned up."""
+    import contextlib
     import os
     import signal
 
@@ -198,10 +199,11 @@ def test_a_served_viewer_ends_with_its_command_on_sigterm_and_sighup(study, tmp_
         proc.send_signal(getattr(signal, sig))
         _, stderr = proc.communicate(timeout=60)
         stderr = seen + stderr
+        gone = _group_gone(proc.pid)
     finally:
-        if proc.poll() is None:
+        with contextlib.suppress(ProcessLookupError):  # whatever is left, even when the test fails: no orphans
             os.killpg(proc.pid, signal.SIGKILL)
     assert proc.returncode == 128 + getattr(signal, sig), stderr
     assert "Traceback" not in stderr, stderr
-    assert _group_gone(proc.pid), "a child of the command outlived it"
+    assert gone, "a child of the command outlived it"
     assert not [p.name for p in scratch.iterdir() if p.name.startswith("disk-assembly-view-")]
