@@ -150,10 +150,21 @@ def _typed(key: str, value: Any, where: str) -> Any:
     """A sweep file's value, as typed: the file's own types count (a quoted "24" is a string, as in
     a study or problem file, where it is refused), then the command line's parsing applies."""
     kinds = {f.name: f.type for f in fields(Params)}
-    if isinstance(value, str) and kinds.get(key) in ("float", "int", "bool"):
+    if isinstance(value, str) and kinds.get(key) in ("float", "int", "bool") and _reads_as(value, kinds[key]):
         raise InputError(f"{where}.{key}: expected {'a number' if kinds[key] != 'bool' else 'true or false'}, "
                          f"got the string {value!r} (drop the quotes)")
-    return parse_override(f"{key}={value}", where)[1]
+    return parse_override(f"{key}={value}", where)[1]  # anything else: the command line's message
+
+
+def _reads_as(text: str, kind: str) -> bool:
+    """Whether ``text`` is a value of ``kind`` in quotes (then the quotes are the mistake)."""
+    if kind == "bool":
+        return text.lower() in ("true", "false", "yes", "no")
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
 
 
 def _study_beside(path: Path, study: Any) -> str:
