@@ -149,7 +149,7 @@ def load_sweep(path: Path) -> Study:
 def _typed(key: str, value: Any, where: str) -> Any:
     """A sweep file's value, as typed: the file's own types count (a quoted "24" is a string, as in
     a study or problem file, where it is refused), then the command line's parsing applies."""
-    kinds = {f.name: f.type for f in fields(Params)}
+    kinds = {f.name: str(f.type) for f in fields(Params)}  # annotations are strings here (__future__)
     if isinstance(value, str) and kinds.get(key) in ("float", "int", "bool") and _reads_as(value, kinds[key]):
         raise InputError(f"{where}.{key}: expected {'a number' if kinds[key] != 'bool' else 'true or false'}, "
                          f"got the string {value!r} (drop the quotes)")
